@@ -1,0 +1,19 @@
+# The two commands of the README. Each creates or reuses .venv by itself.
+VENV ?= .venv
+export MUJOCO_GL ?= egl
+
+.PHONY: setup demo test lint
+
+setup:
+	@VENV=$(VENV) scripts/setup.sh
+
+demo: setup
+	$(VENV)/bin/neupro-gym demo --out demo
+
+test: setup
+	$(VENV)/bin/python -m ruff check .
+	$(VENV)/bin/python -m pytest
+
+lint: setup
+	$(VENV)/bin/python -m ruff check .
+	$(VENV)/bin/python -m ruff format --check .

@@ -1,0 +1,1 @@
+"""robosuite scenes for the semantic-safety tasks (installed as ``neupro_gym.envs``)."""

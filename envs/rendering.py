@@ -1,0 +1,76 @@
+"""Off-screen views of a robosuite scene: RGB, metric depth and per-pixel geom ids in one pass.
+
+Images come back top row first (the OpenCV convention), whatever ``robosuite.macros`` says.
+
+>>> import robosuite
+>>> env = robosuite.make("Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+...                      use_camera_obs=False)  # doctest: +SKIP
+>>> env.reset()  # doctest: +SKIP
+>>> view = render_view(env.sim, "agentview", 128)  # doctest: +SKIP
+>>> view.rgb.shape, view.depth.dtype  # doctest: +SKIP
+((128, 128, 3), dtype('float32'))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from robosuite.utils.camera_utils import get_real_depth_map
+
+BACKGROUND = -1
+
+
+@dataclass(frozen=True)
+class View:
+    """One camera's frame: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres,
+    ``geom_ids`` (H, W) int32 MuJoCo geom id per pixel (``BACKGROUND`` where no geom)."""
+
+    camera: str
+    rgb: np.ndarray
+    depth: np.ndarray
+    geom_ids: np.ndarray
+
+
+def render_view(sim, camera: str, size: int) -> View:
+    """Render ``camera`` at ``size`` x ``size``: one RGB+depth pass and one segmentation pass."""
+    rgb, depth = sim.render(camera_name=camera, width=size, height=size, depth=True)
+    seg = sim.render(camera_name=camera, width=size, height=size, segmentation=True)
+    if isinstance(seg, tuple):  # some MuJoCo versions return (segmentation, depth)
+        seg = seg[0]
+    is_geom = seg[..., 0] == mujoco.mjtObj.mjOBJ_GEOM
+    geom_ids = np.where(is_geom, seg[..., 1], BACKGROUND).astype(np.int32)
+    return View(
+        camera=camera,
+        rgb=np.ascontiguousarray(rgb[::-1]),
+        depth=np.ascontiguousarray(get_real_depth_map(sim, depth)[::-1], dtype=np.float32),
+        geom_ids=np.ascontiguousarray(geom_ids[::-1]),
+    )
+
+
+def instance_segmentation(model, geom_ids: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Map per-pixel geom ids to robosuite instances (a vectorised lookup, not a per-pixel loop).
+
+    ``model`` is ``env.model`` (the robosuite task model). Returns the (H, W) int32 label image,
+    0 for background and ``k`` for ``names[k - 1]``, and ``names``, the keys of
+    ``model.instances_to_ids``: robosuite's ``{camera}_segmentation_instance`` scheme.
+    """
+    names = list(model.instances_to_ids)
+    index = {name: k + 1 for k, name in enumerate(names)}
+    mapping = model.geom_ids_to_instances
+    table = np.zeros(max(max(mapping, default=0), int(geom_ids.max(initial=0))) + 2, np.int32)
+    for geom, instance in mapping.items():
+        table[geom + 1] = index[instance]
+    return table[geom_ids + 1], names
+
+
+def bounding_boxes(labels: np.ndarray) -> dict[int, tuple[int, int, int, int]]:
+    """Tight pixel boxes ``(x0, y0, x1, y1)``, inclusive-exclusive, of every non-zero label."""
+    boxes = {}
+    for label in np.unique(labels):
+        if label == 0:
+            continue
+        ys, xs = np.nonzero(labels == label)
+        boxes[int(label)] = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
+    return boxes

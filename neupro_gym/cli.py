@@ -1,0 +1,54 @@
+"""The ``neupro-gym`` command.
+
+Each subcommand lives in its own module with ``add_arguments(parser)`` and ``run(args) -> int``;
+modules import their heavy dependencies (torch, MuJoCo) inside ``run`` so ``--help`` stays fast.
+
+>>> main(["--version"])  # doctest: +SKIP
+neupro-gym 0.1.0
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from neupro_gym import __version__
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("neupro_gym.commands.demo", "render a scene off-screen and draw what the model sees"),
+}
+
+
+class UserError(Exception):
+    """A mistake in what the user handed us; printed as ``neupro-gym: error: ...``, exit 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="neupro-gym",
+        description="Semantic safety costs for simulated manipulation.",
+    )
+    parser.add_argument("--version", action="version", version=f"neupro-gym {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module_name, help_text) in COMMANDS.items():
+        module = importlib.import_module(module_name)
+        command = sub.add_parser(name, help=help_text, description=module.__doc__)
+        module.add_arguments(command)
+        command.set_defaults(run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except UserError as error:
+        print(f"neupro-gym: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of the ``neupro-gym`` command, one module each."""

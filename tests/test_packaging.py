@@ -1,0 +1,38 @@
+"""The installed layout: what a wheel ships and what importing the package costs."""
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_package_directory_is_listed_for_the_wheel():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(config["packages"])
+    found = set()
+    for name, directory in config["package-dir"].items():
+        for init in (ROOT / directory).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / directory)
+            found.add(".".join([name, *rel.parts]))
+    assert found - listed == set(), "add these to [tool.setuptools] packages in pyproject.toml"
+
+
+def test_import_is_lazy():
+    heavy = "('torch', 'robosuite', 'mujoco')"
+    code = f"import sys, neupro_gym.cli; print(sorted(m for m in {heavy} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_cli_help_lists_commands():
+    command = [sys.executable, "-m", "neupro_gym.cli", "--help"]
+    out = subprocess.run(command, capture_output=True, text=True, check=True)
+    assert "demo" in out.stdout
+
+
+def test_shipped_rules_are_found():
+    from neupro_gym.rules import rule_path
+
+    assert rule_path("example.pl").read_text().startswith("%")

@@ -1,0 +1,47 @@
+"""Off-screen rendering of a real robosuite scene on this machine (MUJOCO_GL=egl)."""
+
+import numpy as np
+import pytest
+
+robosuite = pytest.importorskip("robosuite")
+
+from neupro_gym.envs.rendering import bounding_boxes, instance_segmentation, render_view  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def lift():
+    env = robosuite.make(
+        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        use_camera_obs=False,
+    )
+    env.reset()
+    yield env
+    env.close()
+
+
+def test_lift_frame_has_rgb_depth_and_the_cube_in_the_segmentation(lift):
+    view = render_view(lift.sim, "agentview", 128)
+    assert view.rgb.shape == (128, 128, 3) and view.rgb.dtype == np.uint8
+    assert view.rgb.std() > 10, "blank frame"
+    assert np.isfinite(view.depth).all() and 0.1 < np.median(view.depth) < 5.0  # metres
+    labels, names = instance_segmentation(lift.model, view.geom_ids)
+    cube = names.index("cube") + 1
+    assert (labels == cube).sum() > 20
+    x0, y0, x1, y1 = bounding_boxes(labels)[cube]
+    assert 0 <= x0 < x1 <= 128 and 0 <= y0 < y1 <= 128
+
+
+def test_segmentation_matches_robosuite_observation(lift):
+    """Our vectorised mapping gives robosuite's own instance segmentation, right side up."""
+    env = robosuite.make(
+        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        use_camera_obs=True, camera_names="agentview", camera_heights=64, camera_widths=64,
+        camera_segmentations="instance",
+    )
+    obs = env.reset()
+    ours, _ = instance_segmentation(env.model, render_view(env.sim, "agentview", 64).geom_ids)
+    theirs = obs["agentview_segmentation_instance"][..., 0]
+    if robosuite.macros.IMAGE_CONVENTION == "opengl":
+        theirs = theirs[::-1]
+    np.testing.assert_array_equal(ours, theirs)
+    env.close()
