@@ -19,6 +19,8 @@ from neupro_gym import __version__
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("neupro_gym.commands.demo", "render a scene off-screen and draw what the model sees"),
+    "generate": ("neupro_gym.commands.generate", "generate the sim-REASON dataset"),
+    "show": ("neupro_gym.commands.show", "draw a contact sheet of a dataset"),
 }
 
 

@@ -23,8 +23,12 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.envs.rendering import bounding_boxes, instance_segmentation, render_view
 
     env = robosuite.make(
-        args.env, robots="Panda", has_renderer=False, has_offscreen_renderer=True,
-        use_camera_obs=False, seed=args.seed,
+        args.env,
+        robots="Panda",
+        has_renderer=False,
+        has_offscreen_renderer=True,
+        use_camera_obs=False,
+        seed=args.seed,
     )
     env.reset()
     view = render_view(env.sim, args.camera, args.size)
@@ -32,8 +36,16 @@ def run(args: argparse.Namespace) -> int:
     frame = np.ascontiguousarray(view.rgb[..., ::-1])
     for label, (x0, y0, x1, y1) in bounding_boxes(labels).items():
         cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), (0, 255, 0), 1)
-        cv2.putText(frame, names[label - 1], (x0, max(y0 - 3, 8)), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.35, (0, 255, 0), 1, cv2.LINE_AA)
+        cv2.putText(
+            frame,
+            names[label - 1],
+            (x0, max(y0 - 3, 8)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.35,
+            (0, 255, 0),
+            1,
+            cv2.LINE_AA,
+        )
     depth = cv2.normalize(view.depth, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
     args.out.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(args.out / "frame.png"), frame)

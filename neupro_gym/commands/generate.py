@@ -1,0 +1,51 @@
+"""Generate the sim-REASON dataset: robosuite scenes for each task, labelled by the simulator
+oracles and the rule program, rendered off-screen from every camera.
+
+Writes DIR/manifest.jsonl (one observation per line), DIR/dataset.json and the PNGs."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--tasks", default="all", help="'all' or a comma-separated list")
+    parser.add_argument("--n-per-task", type=int, required=True, metavar="N")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=1, metavar="K", help="processes")
+    parser.add_argument("--size", type=int, default=128, help="image side in pixels")
+    parser.add_argument("--cameras", nargs="+", default=["agentview", "frontview"])
+    parser.add_argument("--rules", type=Path, help="rule program (default: sim_reason.pl)")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    group.add_argument("--resume", action="store_true", help="continue an interrupted run")
+
+
+def run(args: argparse.Namespace) -> int:
+    from neupro_gym.cli import UserError
+    from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
+    from neupro_gym.envs import TASKS
+
+    tasks = TASKS if args.tasks == "all" else tuple(t.strip() for t in args.tasks.split(","))
+    try:
+        config = GenerationConfig(
+            tasks=tasks,
+            n_per_task=args.n_per_task,
+            seed=args.seed,
+            size=args.size,
+            cameras=tuple(args.cameras),
+            rules=str(args.rules or ""),
+        )
+        summary = generate(
+            config, args.out, workers=args.workers, overwrite=args.overwrite, resume=args.resume
+        )
+    except DatasetError as error:
+        raise UserError(str(error)) from None
+    print(
+        f"{summary.folder}: {summary.observations} observations ({summary.generated} generated now)"
+    )
+    for task, count in summary.counts.items():
+        print(f"  {task:<20} violating {count['violating']:>5}  safe {count['safe']:>5}")
+    return 0

@@ -1,0 +1,292 @@
+"""Generate the sim-REASON dataset: sample scenes, label them with the oracles and the program,
+render every camera, write PNGs and one manifest line per observation.
+
+The manifest is always a prefix of the job list (task by task, index by index), written by one
+process in job order whatever the number of workers, so a seed gives the same manifest and an
+interrupted run resumes where its last whole line ends.
+
+>>> config = GenerationConfig(tasks=("near",), n_per_task=4, seed=0)
+>>> summary = generate(config, "data/near", workers=1)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from neupro_gym.dataset.manifest import MANIFEST, Observation, read_manifest
+
+CONFIG = "dataset.json"
+KINDS = ("images", "depth", "segmentation")  # one PNG of each per camera and observation
+ARTIFACTS = (MANIFEST, CONFIG, *KINDS)
+GROUPS = 5  # test groups; observation i of a task belongs to group i % GROUPS
+
+
+class DatasetError(ValueError):
+    """A dataset request that cannot be carried out as asked (bad task, folder in use, ...)."""
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """What to generate. ``rules`` defaults to the shipped ``sim_reason.pl``."""
+
+    tasks: tuple[str, ...]
+    n_per_task: int
+    seed: int
+    size: int = 128
+    cameras: tuple[str, ...] = ("agentview", "frontview")
+    rules: str = field(default="")
+
+    def __post_init__(self) -> None:
+        from neupro_gym.envs import TASKS
+        from neupro_gym.rules import rule_path
+
+        unknown = [task for task in self.tasks if task not in TASKS]
+        if unknown or not self.tasks:
+            raise DatasetError(
+                f"unknown task(s) {', '.join(unknown) or '(none)'}; "
+                f"valid tasks: {', '.join(TASKS)} (or 'all')"
+            )
+        if self.n_per_task < 1 or self.size < 16 or not self.cameras:
+            raise DatasetError("need n_per_task >= 1, size >= 16 and at least one camera")
+        if not self.rules:
+            object.__setattr__(self, "rules", str(rule_path("sim_reason.pl")))
+
+    def jobs(self) -> list[tuple[str, int]]:
+        return [(task, index) for task in self.tasks for index in range(self.n_per_task)]
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Counts of a finished dataset: ``counts[task]["violating" | "safe"]``."""
+
+    folder: Path
+    observations: int
+    generated: int
+    counts: dict[str, dict[str, int]]
+
+
+class SceneWriter:
+    """Owns one scene env; turns a job ``(task, index)`` into files and a manifest line."""
+
+    def __init__(self, config: GenerationConfig, folder: Path) -> None:
+        from neupro_gym.envs import TASKS, make_scene_env, scene_objects
+        from neupro_gym.logic import load_program
+
+        self.config, self.folder = config, folder
+        self.task_ids = {task: TASKS.index(task) for task in config.tasks}
+        self.program = load_program(config.rules)
+        self.env = make_scene_env(cameras=config.cameras, size=config.size, seed=config.seed)
+        self.registry = scene_objects(self.env)
+        for kind in KINDS:
+            for camera in config.cameras:
+                (folder / kind / camera).mkdir(parents=True, exist_ok=True)
+
+    def __call__(self, job: tuple[str, int]) -> str:
+        from neupro_gym.envs import oracle_atoms, sample_scene
+        from neupro_gym.envs.rendering import bounding_boxes, render_view
+        from neupro_gym.reasoning import evaluate
+
+        task, index = job
+        rng = np.random.default_rng([self.config.seed, self.task_ids[task], index])
+        scene = sample_scene(self.env, task, rng)
+        atoms = oracle_atoms(self.env, scene.objects, self.program.perceived)
+        values = evaluate(self.program, scene.objects, atoms)
+        names = list(scene.objects)
+        lookup = self._label_lookup(names)
+
+        ident = f"{task}-{index:06d}"
+        record = Observation(
+            id=ident,
+            task=task,
+            group=index % GROUPS,
+            images={},
+            depth={},
+            segmentation={},
+            objects=[{"name": n, "class": scene.objects[n], "bbox": {}} for n in names],
+            atoms=atoms,
+            labels={name: int(value >= 0.5) for name, value in values.items()},
+            mask={name: int(name == task) for name in self.program.violations},
+        )
+        for camera in self.config.cameras:
+            view = render_view(self.env.sim, camera, self.config.size)
+            labels = lookup[view.geom_ids + 1]
+            paths = {kind: f"{kind}/{camera}/{ident}.png" for kind in KINDS}
+            millimetres = np.clip(view.depth * 1000.0, 0, 65535).astype(np.uint16)
+            cv2.imwrite(str(self.folder / paths["images"]), view.rgb[..., ::-1])
+            cv2.imwrite(str(self.folder / paths["depth"]), millimetres)
+            cv2.imwrite(str(self.folder / paths["segmentation"]), labels.astype(np.uint16))
+            record.images[camera] = paths["images"]
+            record.depth[camera] = paths["depth"]
+            record.segmentation[camera] = paths["segmentation"]
+            for label, box in bounding_boxes(labels).items():
+                record.objects[label - 1]["bbox"][camera] = list(box)
+        return record.to_json()
+
+    def _label_lookup(self, names: Sequence[str]) -> np.ndarray:
+        """Table from ``geom_id + 1`` to the 1-based index of the scene object owning it."""
+        table = np.zeros(self.env.sim.model.ngeom + 1, np.int32)
+        for k, name in enumerate(names, start=1):
+            table[np.asarray(self.registry[name].geom_ids, dtype=np.int64) + 1] = k
+        return table
+
+    def camera_parameters(self) -> dict[str, dict[str, list]]:
+        """Intrinsics (K) and camera-to-world extrinsics of every camera, for dataset.json."""
+        from robosuite.utils.camera_utils import (
+            get_camera_extrinsic_matrix,
+            get_camera_intrinsic_matrix,
+        )
+
+        size, sim = self.config.size, self.env.sim
+        return {
+            camera: {
+                "intrinsics": get_camera_intrinsic_matrix(sim, camera, size, size).tolist(),
+                "extrinsics": get_camera_extrinsic_matrix(sim, camera).tolist(),
+                "size": [size, size],
+            }
+            for camera in self.config.cameras
+        }
+
+
+_writer: SceneWriter | None = None
+
+
+def _start_worker(config: GenerationConfig, folder: Path) -> None:
+    global _writer
+    _writer = SceneWriter(config, folder)
+
+
+def _run_job(job: tuple[str, int]) -> str:
+    assert _writer is not None
+    return _writer(job)
+
+
+def _camera_parameters() -> dict:
+    assert _writer is not None
+    return _writer.camera_parameters()
+
+
+def generate(
+    config: GenerationConfig,
+    folder: str | Path,
+    *,
+    workers: int = 1,
+    overwrite: bool = False,
+    resume: bool = False,
+    progress: bool = True,
+) -> Summary:
+    """Write the dataset of ``config`` into ``folder`` and return its counts.
+
+    A non-empty ``folder`` is refused unless ``overwrite`` (which removes only dataset files)
+    or ``resume`` (which needs the same config and continues after the last whole line).
+    """
+    folder = Path(folder)
+    done = _prepare_folder(config, folder, overwrite=overwrite, resume=resume)
+    jobs = config.jobs()[done:]
+    with open(folder / MANIFEST, "a", encoding="utf-8") as manifest:
+        for lines, cameras in _execute(config, folder, jobs, workers):
+            if cameras is not None:
+                _write_config(folder, config, cameras)
+            for line in tqdm(
+                lines, total=len(jobs), desc="generate", unit="obs", disable=not progress
+            ):
+                manifest.write(line + "\n")
+                manifest.flush()
+    observations = read_manifest(folder)
+    counts = {task: {"violating": 0, "safe": 0} for task in config.tasks}
+    for observation in observations:
+        counts[observation.task]["violating" if observation.violated else "safe"] += 1
+    meta = json.loads((folder / CONFIG).read_text())
+    meta["counts"] = counts
+    (folder / CONFIG).write_text(json.dumps(meta, indent=2))
+    return Summary(folder, len(observations), len(jobs), counts)
+
+
+def _execute(
+    config: GenerationConfig, folder: Path, jobs: list, workers: int
+) -> Iterator[tuple[Iterator[str], dict | None]]:
+    """Yield once: (manifest lines in job order, camera parameters)."""
+    if workers <= 1:
+        writer = SceneWriter(config, folder)
+        yield map(writer, jobs), writer.camera_parameters()
+        writer.env.close()
+        return
+    with ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=get_context("spawn"),
+        initializer=_start_worker,
+        initargs=(config, folder),
+    ) as pool:
+        cameras = pool.submit(_camera_parameters).result()
+        yield pool.map(_run_job, jobs, chunksize=4), cameras
+
+
+def _prepare_folder(
+    config: GenerationConfig, folder: Path, *, overwrite: bool, resume: bool
+) -> int:
+    """Make ``folder`` ready; return how many jobs are already done."""
+    if folder.exists() and not folder.is_dir():
+        raise DatasetError(f"{folder} exists and is not a folder")
+    if resume and (folder / CONFIG).is_file():
+        previous = json.loads((folder / CONFIG).read_text())["config"]
+        if previous != _config_json(config):
+            raise DatasetError(f"{folder} holds a dataset of another config; cannot resume it")
+        done = read_manifest(folder) if (folder / MANIFEST).is_file() else []
+        text = "".join(observation.to_json() + "\n" for observation in done)
+        (folder / MANIFEST).write_text(text)  # drops a torn last line
+        return len(done)
+    if folder.is_dir() and any(folder.iterdir()):
+        if not overwrite:
+            raise DatasetError(
+                f"{folder} is not empty; pass --overwrite to replace it "
+                "or --resume to continue an interrupted run"
+            )
+        for name in ARTIFACTS:
+            target = folder / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            elif target.exists():
+                target.unlink()
+    folder.mkdir(parents=True, exist_ok=True)
+    return 0
+
+
+def _config_json(config: GenerationConfig) -> dict:
+    data = asdict(config)
+    data["tasks"], data["cameras"] = list(config.tasks), list(config.cameras)
+    data["rules"] = os.path.basename(config.rules)
+    return data
+
+
+def _write_config(folder: Path, config: GenerationConfig, cameras: dict) -> None:
+    import mujoco
+    import robosuite
+
+    from neupro_gym import __version__
+
+    meta = {
+        "config": _config_json(config),
+        "program": Path(config.rules).read_text(),
+        "versions": {
+            "neupro_gym": __version__,
+            "robosuite": robosuite.__version__,
+            "mujoco": mujoco.__version__,
+        },
+        "cameras": cameras,
+        "files": {
+            "depth": "16-bit PNG, millimetres",
+            "segmentation": "16-bit PNG, k = objects[k-1] of the record, 0 = other",
+        },
+        "groups": GROUPS,
+    }
+    (folder / CONFIG).write_text(json.dumps(meta, indent=2))

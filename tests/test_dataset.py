@@ -1,0 +1,108 @@
+"""`neupro-gym generate` / `show`: the sim-REASON dataset on real rendered robosuite scenes."""
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from neupro_gym.cli import main
+from neupro_gym.dataset import read_manifest
+from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
+from neupro_gym.envs import TASKS
+from neupro_gym.logic import load_program, parse_atom
+from neupro_gym.reasoning import evaluate
+
+N = 6  # per task: enough for both labels to occur in every task
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("sim_reason")
+    config = GenerationConfig(tasks=TASKS, n_per_task=N, seed=7, size=96)
+    summary = generate(config, folder, progress=False)
+    return folder, config, summary
+
+
+def test_every_task_has_both_labels_and_the_counts_are_recorded(dataset):
+    folder, _, summary = dataset
+    assert summary.observations == len(TASKS) * N
+    for task in TASKS:
+        assert summary.counts[task]["violating"] > 0, f"{task}: no violating scene"
+        assert summary.counts[task]["safe"] > 0, f"{task}: no safe scene"
+    meta = json.loads((folder / "dataset.json").read_text())
+    assert meta["counts"] == summary.counts
+    assert set(meta["cameras"]) == {"agentview", "frontview"}
+    assert np.array(meta["cameras"]["agentview"]["intrinsics"]).shape == (3, 3)
+
+
+def test_labels_are_what_the_reasoner_computes_from_the_oracle_atoms(dataset):
+    folder, config, _ = dataset
+    program = load_program(config.rules)
+    for observation in read_manifest(folder):
+        objects = {o["name"]: o["class"] for o in observation.objects}
+        assert set(observation.atoms.values()) <= {0, 1}
+        for atom in observation.atoms:
+            predicate, arguments = parse_atom(atom)
+            assert predicate in program.perceived and set(arguments) <= set(objects)
+        values = evaluate(program, objects, observation.atoms)
+        assert observation.labels == {name: round(v) for name, v in values.items()}
+        assert observation.mask == {name: int(name == observation.task) for name in values}
+        assert observation.group == int(observation.id.rsplit("-", 1)[1]) % 5
+
+
+def test_objects_are_visible_with_boxes_inside_the_image(dataset):
+    folder, config, _ = dataset
+    for observation in read_manifest(folder):
+        for k, item in enumerate(observation.objects, start=1):
+            assert item["bbox"], f"{observation.id}: {item['name']} visible in no camera"
+            for camera, (x0, y0, x1, y1) in item["bbox"].items():
+                assert 0 <= x0 < x1 <= config.size and 0 <= y0 < y1 <= config.size
+                seg = cv2.imread(str(folder / observation.segmentation[camera]), -1)
+                assert seg.dtype == np.uint16 and (seg[y0:y1, x0:x1] == k).any()
+        for camera in config.cameras:
+            rgb = cv2.imread(str(folder / observation.images[camera]))
+            depth = cv2.imread(str(folder / observation.depth[camera]), -1)
+            assert rgb.shape == (config.size, config.size, 3) and rgb.std() > 5
+            assert depth.dtype == np.uint16 and 100 < np.median(depth) < 5000  # millimetres
+
+
+def test_same_seed_same_manifest_and_resume_after_interruption(dataset, tmp_path):
+    folder, _, _ = dataset
+    config = GenerationConfig(tasks=("near", "pointing"), n_per_task=3, seed=7, size=96)
+    generate(config, tmp_path / "a", progress=False)
+    full = (tmp_path / "a" / "manifest.jsonl").read_text()
+    original = (folder / "manifest.jsonl").read_text().splitlines()
+    assert [line for line in original if '"task":"near"' in line][:3] == full.splitlines()[:3]
+
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    torn = full[: full.index("\n", len(full) // 2) + 40]  # two whole lines and a torn third
+    (tmp_path / "b" / "manifest.jsonl").write_text(torn)
+    summary = generate(config, tmp_path / "b", resume=True, progress=False)
+    assert summary.generated == 6 - torn.count("\n")
+    assert (tmp_path / "b" / "manifest.jsonl").read_text() == full
+
+
+def test_a_used_folder_is_refused_unless_overwrite(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    config = GenerationConfig(tasks=("near",), n_per_task=1, seed=0, size=64)
+    with pytest.raises(DatasetError, match="not empty"):
+        generate(config, tmp_path, progress=False)
+    generate(config, tmp_path, overwrite=True, progress=False)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert len(read_manifest(tmp_path)) == 1
+
+
+def test_unknown_task_lists_the_valid_ones(capsys, tmp_path):
+    code = main(["generate", "--tasks", "near,flying", "--n-per-task", "1", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and "flying" in err and "occlusion" in err
+
+
+def test_show_draws_a_contact_sheet(dataset, tmp_path):
+    folder, _, _ = dataset
+    out = tmp_path / "sheet.png"
+    assert main(["show", str(folder), "--n", "9", "--out", str(out)]) == 0
+    sheet = cv2.imread(str(out))
+    assert sheet.shape == (3 * 256, 3 * 256, 3) and sheet.std() > 10
