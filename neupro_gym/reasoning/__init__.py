@@ -1,0 +1,28 @@
+"""The torch side of neupro-gym: grounded batches, the two reasoners, explanations.
+
+>>> from neupro_gym.logic import load_program
+>>> from neupro_gym.rules import rule_path
+>>> from neupro_gym.reasoning import evaluate
+>>> program = load_program(rule_path("example.pl"))
+>>> evaluate(program, {"gripper0": "gripper", "knife0": "knife", "person0": "person"},
+...          {"holding(gripper0,knife0)": 1.0, "close(knife0,person0)": 1.0})
+{'sharp_near_person': 1.0, 'hard_above_laptop': 0.0, 'unattended_knife': 0.0}
+"""
+
+from neupro_gym.reasoning.batch import GraphLayer, GroundedBatch, Grounder
+from neupro_gym.reasoning.evaluate import check_atoms, evaluate
+from neupro_gym.reasoning.graph import GraphReasoner
+from neupro_gym.reasoning.softor import DEFAULT_GAMMA, scatter_prod, scatter_softor, softor
+
+__all__ = [
+    "DEFAULT_GAMMA",
+    "GraphLayer",
+    "GraphReasoner",
+    "GroundedBatch",
+    "Grounder",
+    "check_atoms",
+    "evaluate",
+    "scatter_prod",
+    "scatter_softor",
+    "softor",
+]
