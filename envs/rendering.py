@@ -34,7 +34,14 @@ class View:
 
 
 def render_view(sim, camera: str, size: int) -> View:
-    """Render ``camera`` at ``size`` x ``size``: one RGB+depth pass and one segmentation pass."""
+    """Render ``camera`` at ``size`` x ``size``: one RGB+depth pass and one segmentation pass.
+
+    The env's own GL context is made current first: robosuite does not, so after another env
+    in the process is closed or garbage-collected its frames would come back as garbage.
+    """
+    context = getattr(sim, "_render_context_offscreen", None)
+    if context is not None:
+        context.gl_ctx.make_current()
     rgb, depth = sim.render(camera_name=camera, width=size, height=size, depth=True)
     seg = sim.render(camera_name=camera, width=size, height=size, segmentation=True)
     if isinstance(seg, tuple):  # some MuJoCo versions return (segmentation, depth)
