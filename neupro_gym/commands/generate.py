@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.cli import UserError
     from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
     from neupro_gym.envs import TASKS
+    from neupro_gym.logic import ProgramError
 
     tasks = TASKS if args.tasks == "all" else tuple(t.strip() for t in args.tasks.split(","))
     try:
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         summary = generate(
             config, args.out, workers=args.workers, overwrite=args.overwrite, resume=args.resume
         )
-    except DatasetError as error:
+    except (DatasetError, ProgramError) as error:
         raise UserError(str(error)) from None
     print(
         f"{summary.folder}: {summary.observations} observations ({summary.generated} generated now)"

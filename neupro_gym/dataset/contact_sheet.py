@@ -59,10 +59,14 @@ def draw_observation(folder: Path, observation: Observation, camera: str, tile: 
     verdict = "VIOLATED " + ", ".join(violated) if violated else f"safe ({observation.task})"
     cv2.rectangle(frame, (0, tile - 16), (tile, tile), colour, -1)
     cv2.putText(
-        frame, verdict, (3, tile - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.36, WHITE, 1, cv2.LINE_AA
-    )
-    cv2.putText(
-        frame, observation.id, (3, 11), cv2.FONT_HERSHEY_SIMPLEX, 0.33, WHITE, 1, cv2.LINE_AA
+        frame,
+        f"{observation.id}  {verdict}",
+        (3, tile - 4),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.36,
+        WHITE,
+        1,
+        cv2.LINE_AA,
     )
     return frame
 
