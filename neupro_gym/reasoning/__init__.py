@@ -11,17 +11,23 @@
 
 from neupro_gym.reasoning.batch import GraphLayer, GroundedBatch, Grounder
 from neupro_gym.reasoning.evaluate import check_atoms, evaluate
+from neupro_gym.reasoning.explain import Explanation, GroundingExplanation, explain
 from neupro_gym.reasoning.graph import GraphReasoner
 from neupro_gym.reasoning.softor import DEFAULT_GAMMA, scatter_prod, scatter_softor, softor
+from neupro_gym.reasoning.tensor import TensorReasoner
 
 __all__ = [
     "DEFAULT_GAMMA",
+    "Explanation",
     "GraphLayer",
     "GraphReasoner",
     "GroundedBatch",
     "Grounder",
+    "GroundingExplanation",
+    "TensorReasoner",
     "check_atoms",
     "evaluate",
+    "explain",
     "scatter_prod",
     "scatter_softor",
     "softor",

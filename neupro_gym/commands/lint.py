@@ -1,0 +1,37 @@
+"""Check rule programs: syntax, unknown predicates, arity, class constants, unsafe variables and
+recursion are errors (``file:line:column: message``); singleton variables are warnings. Exit
+status 1 when any file has an error."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("files", nargs="+", type=Path, metavar="FILE", help="rule programs (.pl)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from neupro_gym.logic import check_text
+
+    failed = False
+    for path in args.files:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as error:
+            print(f"{path}: error: cannot read: {error}")
+            failed = True
+            continue
+        program, diagnostics = check_text(text, str(path))
+        for diagnostic in diagnostics:
+            print(diagnostic)
+        if program is None:
+            failed = True
+        else:
+            print(
+                f"{path}: ok: {len(program.violations)} violations, "
+                f"{len(program.derived)} derived or background predicates, "
+                f"{len(program.classes)} classes"
+            )
+    return 1 if failed else 0

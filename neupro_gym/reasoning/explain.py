@@ -1,0 +1,166 @@
+r"""Explanations: the top-k groundings behind each violation value, as data and as text.
+
+>>> import torch
+>>> from neupro_gym.logic import load_program
+>>> from neupro_gym.rules import rule_path
+>>> from neupro_gym.reasoning import Grounder
+>>> program = load_program(rule_path("example.pl"))
+>>> batch = Grounder(program).ground([{"gripper0": "gripper", "knife0": "knife",
+...                                    "person0": "person"}])
+>>> values = batch.values_from([{"holding(gripper0,knife0)": 0.93, "close(knife0,person0)": 0.89}])
+>>> print(explain(batch, values)[0]["sharp_near_person"])  # doctest: +NORMALIZE_WHITESPACE
+sharp_near_person 0.83: holding(gripper0,knife0)=0.93, dangerous(knife0)=1,
+    close(knife0,person0)=0.89, person(person0)=1
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from neupro_gym.logic import format_atom
+from neupro_gym.reasoning.batch import GroundedBatch
+from neupro_gym.reasoning.graph import GraphReasoner
+from neupro_gym.reasoning.softor import scatter_prod
+
+
+def _number(value: float) -> str:
+    """Two decimals at most, no trailing zeros: 0.83, 1, 0.5."""
+    text = f"{value:.2f}".rstrip("0").rstrip(".")
+    return "0" if text == "-0" else text
+
+
+@dataclass(frozen=True)
+class GroundingExplanation:
+    """One grounding of a rule body: its substitution, its value (the product of its literal
+    values) and each literal with its value (negated literals as ``\\+atom``)."""
+
+    substitution: dict[str, str]
+    value: float
+    literals: tuple[tuple[str, float], ...]
+
+    def to_dict(self) -> dict:
+        return {
+            "substitution": dict(self.substitution),
+            "value": round(self.value, 12),
+            "literals": {text: round(value, 12) for text, value in self.literals},
+        }
+
+    def __str__(self) -> str:
+        return ", ".join(f"{text}={_number(value)}" for text, value in self.literals)
+
+
+@dataclass(frozen=True)
+class Explanation:
+    """A violation's value in one scene and its strongest groundings, best first."""
+
+    violation: str
+    value: float
+    groundings: tuple[GroundingExplanation, ...]
+
+    def to_dict(self) -> dict:
+        return {
+            "value": round(self.value, 12),
+            "explanation": [g.to_dict() for g in self.groundings],
+        }
+
+    def __str__(self) -> str:
+        cause = str(self.groundings[0]) if self.groundings else "no grounding"
+        return f"{self.violation} {_number(self.value)}: {cause}"
+
+
+def explain(
+    batch: GroundedBatch,
+    values: Tensor,
+    top_k: int = 3,
+    gamma: float | None = None,
+) -> list[dict[str, Explanation]]:
+    """Per scene, ``violation name -> Explanation`` with the ``top_k`` groundings by value.
+
+    The groundings are picked with tensor operations; Python work is proportional to the
+    number of explained groundings (at most scenes x violations x ``top_k``).
+    """
+    if top_k < 0:
+        raise ValueError(f"top_k must be >= 0, got {top_k}")
+    program = batch.program
+    with torch.no_grad():
+        outputs, v = GraphReasoner(program, gamma).evaluate(batch, values)
+        layer = batch.layers[-1]
+        literal = v[layer.src] * layer.sign.to(v.dtype) + layer.bias.to(v.dtype)
+        conj = scatter_prod(literal, layer.lit_conj, layer.num_conj)
+        by_value = torch.argsort(conj, descending=True, stable=True)
+        order = by_value[torch.argsort(layer.conj_out[by_value], stable=True)]
+        grouped = layer.conj_out[order]
+        first = torch.searchsorted(grouped, grouped, right=False)
+        rank = torch.arange(grouped.numel()) - first
+        chosen = order[rank < top_k].tolist()
+    layout = batch.layout
+    last = len(program.strata)
+    conj_offsets = layout.conj_offsets[last]
+    num_violations = len(program.violations)
+    picked: dict[tuple[int, int], list[GroundingExplanation]] = {}
+    conj_values = conj.tolist()
+    out_of = layer.conj_out.tolist() if chosen else []
+    for i in chosen:
+        scene, violation = divmod(out_of[i], num_violations)
+        local = i - conj_offsets[scene]
+        picked.setdefault((scene, violation), []).append(
+            _grounding(batch, v, scene, local, conj_values[i])
+        )
+    result = []
+    for scene in range(batch.num_scenes):
+        result.append(
+            {
+                name: Explanation(name, float(outputs[scene, j]), tuple(picked.get((scene, j), ())))
+                for j, name in enumerate(program.violations)
+            }
+        )
+    return result
+
+
+def _grounding(
+    batch: GroundedBatch, v: Tensor, scene: int, local: int, value: float
+) -> GroundingExplanation:
+    layout = batch.layout
+    grounding = layout.groundings[scene]
+    layer = grounding.layers[-1]
+    clause = batch.program.clauses[layer.conj_clause[local]]
+    subst = layer.conj_subst[local]
+    slots = layout.slot_to_object[scene]
+    names = batch.objects[scene]
+    position = {var: i for i, var in enumerate(clause.variables)}
+    literals = []
+    for lit in clause.body:
+        if lit.implicit:
+            continue
+        args = tuple(subst[position[a]] for a in lit.args)
+        source = grounding.source(lit.predicate, args)
+        if isinstance(source, float):
+            atom_value = source
+        else:
+            atom_value = float(v[_batch_index(batch, scene, source)])
+        text = format_atom(lit.predicate, [names[slots[a]] for a in args])
+        if lit.negated:
+            literals.append((f"\\+{text}", 1.0 - atom_value))
+        else:
+            literals.append((text, atom_value))
+    substitution = {
+        var: names[slots[subst[i]]] for i, var in enumerate(clause.variables[: clause.shown])
+    }
+    return GroundingExplanation(substitution, value, tuple(literals))
+
+
+def _batch_index(batch: GroundedBatch, scene: int, local: int) -> int:
+    """Index in the batch value vector of a scene's local value index."""
+    layout = batch.layout
+    grounding = layout.groundings[scene]
+    start = len(grounding.perceived)
+    if local < start:
+        return layout.atom_offsets[scene] + local
+    for k, layer in enumerate(grounding.layers):
+        if local < start + len(layer.outputs):
+            return layout.layer_starts[k] + layout.node_offsets[k][scene] + local - start
+        start += len(layer.outputs)
+    raise IndexError(f"value index {local} is outside scene {scene}'s value space")

@@ -1,0 +1,178 @@
+r"""The dense tensor reasoner (alphaILP / NSFR style): the baseline of the graph reasoner.
+
+The scene's atoms are one vector ``V`` of length ``G``: ``[false, true, perceived atoms, derived
+atoms, violation atoms]``. One index tensor ``I`` of shape ``(C, G, S, L)`` says, for clause
+``c`` and head atom ``g``, which atom each literal ``l`` of substitution ``s`` reads (padding:
+literals read ``true``, substitutions read ``false``). Negated literals read from the second half
+of ``[V, 1 - V]``. Forward chaining runs ``T`` steps (one per stratum, plus one)::
+
+    R       = softor_S( prod_L( [V_t, 1 - V_t][I] ) )      # (B, C, G)
+    V_{t+1} = softor( V_0, softor_C(R) )                   # (B, G)
+
+and the violations are read off ``V_T``. With the same grounding, the same t-norm and an
+associative softor this equals :class:`~neupro_gym.reasoning.GraphReasoner` up to rounding; it
+materialises ``B * C * G * S * L`` values per step, which is what the graph avoids. Crisp
+literals are folded by the shared grounding, which only makes ``L`` and ``S`` smaller here.
+
+A batch whose scenes share one signature shares one index tensor (as alphaILP shares it over a
+batch); otherwise each scene's index is padded to the largest ``G`` and ``S`` of the batch.
+
+>>> import torch
+>>> from neupro_gym.logic import load_program
+>>> from neupro_gym.rules import rule_path
+>>> from neupro_gym.reasoning import Grounder
+>>> program = load_program(rule_path("example.pl"))
+>>> batch = Grounder(program).ground([{"gripper0": "gripper", "knife0": "knife",
+...                                    "person0": "person"}])
+>>> TensorReasoner(program)(batch, torch.tensor([0.9, 0.8, 0.0]))
+tensor([[0.7200, 0.0000, 0.0000]])
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from neupro_gym.logic import Program
+from neupro_gym.logic.grounding import Grounding
+from neupro_gym.reasoning.batch import GroundedBatch
+from neupro_gym.reasoning.softor import resolve_gamma, softor
+
+FALSE, TRUE, FIRST = 0, 1, 2  # atom 0 is false, atom 1 is true, then the scene's atoms
+
+
+@dataclass(frozen=True)
+class _DenseScene:
+    """The ``(C, G, S, L)`` index of one signature; negated literals point past ``G``."""
+
+    index: Tensor
+    num_atoms: int  # G
+    num_perceived: int
+    violation_start: int
+
+    @classmethod
+    def build(cls, program: Program, grounding: Grounding) -> _DenseScene:
+        perceived = len(grounding.perceived)
+        nodes = sum(len(layer.outputs) for layer in grounding.layers[:-1])
+        violation_start = FIRST + perceived + nodes
+        size = violation_start + len(program.violations)
+        heads, rows = [], []
+        node = FIRST + perceived
+        for k, layer in enumerate(grounding.layers):
+            last = k == len(grounding.layers) - 1
+            literals: list[list[int]] = [[] for _ in layer.conj_output]
+            for conj, src, negated in zip(
+                layer.lit_conj, layer.lit_src, layer.lit_negated, strict=True
+            ):
+                literals[conj].append(FIRST + src + (size if negated else 0))
+            base = violation_start if last else node
+            for conj, out in enumerate(layer.conj_output):
+                heads.append((layer.conj_clause[conj], base + out))
+                rows.append(literals[conj])
+            node += 0 if last else len(layer.outputs)
+        width = max((len(r) for r in rows), default=0) or 1
+        slot: dict[tuple[int, int], int] = {}
+        places = []
+        for head in heads:
+            places.append(slot.get(head, 0))
+            slot[head] = places[-1] + 1
+        depth = max(slot.values(), default=0) or 1
+        index = torch.full((len(program.clauses), size, depth, width), TRUE, dtype=torch.long)
+        index[..., 0] = FALSE
+        if rows:
+            padded = torch.tensor([r + [TRUE] * (width - len(r)) for r in rows], dtype=torch.long)
+            c, g = torch.tensor(heads, dtype=torch.long).unbind(1)
+            index[c, g, torch.tensor(places, dtype=torch.long)] = padded
+        return cls(index, size, perceived, violation_start)
+
+    def padded(self, atoms: int, depth: int, width: int) -> Tensor:
+        """The index for a batch whose atom vectors have length ``atoms``."""
+        index = torch.where(
+            self.index >= self.num_atoms, self.index - self.num_atoms + atoms, self.index
+        )
+        c, g, s, ell = index.shape
+        out = torch.full((c, atoms, depth, width), TRUE, dtype=torch.long)
+        out[:, :, :, 0] = FALSE
+        out[:, :g, :s, :ell] = index
+        return out
+
+
+class TensorReasoner(nn.Module):
+    """Violation values ``P[B, C]`` by dense forward chaining over a padded index tensor.
+
+    Same inputs, outputs and ``gamma`` as :class:`~neupro_gym.reasoning.GraphReasoner`.
+    """
+
+    def __init__(self, program: Program, gamma: float | None = None) -> None:
+        super().__init__()
+        self.program = program
+        self.gamma = resolve_gamma(gamma)
+        self.steps = len(program.strata) + 1
+        self._scenes: dict[tuple[int, ...], _DenseScene] = {}
+        self._batches: dict[tuple[tuple[int, ...], ...], tuple] = {}
+
+    def _scene(self, grounding: Grounding) -> _DenseScene:
+        dense = self._scenes.get(grounding.counts)
+        if dense is None:
+            dense = self._scenes[grounding.counts] = _DenseScene.build(self.program, grounding)
+        return dense
+
+    def dense_shape(self, batch: GroundedBatch) -> tuple[int, int, int, int, int]:
+        """``(B, C, G, S, L)``: the shape of the values gathered at each step."""
+        scenes = [self._scene(g) for g in batch.layout.groundings]
+        return (
+            len(scenes),
+            len(self.program.clauses),
+            max(s.num_atoms for s in scenes),
+            max(s.index.shape[2] for s in scenes),
+            max(s.index.shape[3] for s in scenes),
+        )
+
+    def _plan(self, batch: GroundedBatch) -> tuple:
+        key = tuple(g.counts for g in batch.layout.groundings)
+        plan = self._batches.get(key)
+        if plan is not None:
+            return plan
+        scenes = [self._scene(g) for g in batch.layout.groundings]
+        _, _, atoms, depth, width = self.dense_shape(batch)
+        shared = len(set(key)) == 1
+        index = (
+            scenes[0].index
+            if shared
+            else torch.stack([s.padded(atoms, depth, width) for s in scenes])
+        )
+        # where each perceived value goes in the flattened (B, G) start vector
+        starts = torch.arange(len(scenes)) * atoms + FIRST
+        counts = torch.tensor([s.num_perceived for s in scenes], dtype=torch.long)
+        scene_of = torch.repeat_interleave(torch.arange(len(scenes)), counts)
+        first = torch.cumsum(counts, 0) - counts
+        target = starts[scene_of] + torch.arange(int(counts.sum())) - first[scene_of]
+        violations = torch.tensor([s.violation_start for s in scenes]).unsqueeze(1)
+        violations = violations + torch.arange(len(self.program.violations))
+        plan = self._batches[key] = (shared, index, atoms, target, violations)
+        return plan
+
+    def forward(self, batch: GroundedBatch, values: Tensor) -> Tensor:
+        if values.dim() != 1 or values.numel() != batch.num_atoms:
+            raise ValueError(
+                f"expected a value vector of shape ({batch.num_atoms},), got {tuple(values.shape)}"
+            )
+        shared, index, atoms, target, violations = self._plan(batch)
+        num_scenes = batch.num_scenes
+        start = torch.zeros(num_scenes * atoms, dtype=values.dtype, device=values.device)
+        start = start.index_add(0, target, values).view(num_scenes, atoms)
+        start = start + torch.nn.functional.one_hot(torch.tensor(TRUE), atoms).to(values.dtype)
+        v = start
+        for _ in range(self.steps):
+            both = torch.cat([v, 1 - v], dim=1)
+            if shared:
+                gathered = both.index_select(1, index.reshape(-1)).view(num_scenes, *index.shape)
+            else:
+                gathered = both.gather(1, index.reshape(num_scenes, -1)).view(index.shape)
+            body = gathered.prod(dim=-1)  # (B, C, G, S)
+            per_clause = softor(body, dim=-1, gamma=self.gamma)  # (B, C, G)
+            derived = softor(per_clause, dim=1, gamma=self.gamma)  # (B, G)
+            v = softor(torch.stack([start, derived], dim=-1), dim=-1, gamma=self.gamma)
+        return v.gather(1, violations)
