@@ -19,6 +19,8 @@ from neupro_gym import __version__
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("neupro_gym.commands.demo", "render a scene off-screen and draw what the model sees"),
+    "lint": ("neupro_gym.commands.lint", "check rule programs and report errors by file:line:col"),
+    "reason": ("neupro_gym.commands.reason", "evaluate rules on a scene's facts and explain them"),
     "generate": ("neupro_gym.commands.generate", "generate the sim-REASON dataset"),
     "show": ("neupro_gym.commands.show", "draw a contact sheet of a dataset"),
 }
