@@ -272,7 +272,7 @@ def _assemble(
     atom_offsets = _offsets(atom_counts)
     atom_scene = torch.repeat_interleave(scene_ids, torch.tensor(atom_counts, dtype=long))
     atom_pred = _cat([s.atom_pred for s in scenes], long)
-    slots = _cat([s.atom_slots for s in scenes], long).reshape(-1, arity)
+    slots = _cat([s.atom_slots for s in scenes], long).reshape(sum(atom_counts), arity)
     object_offsets = _offsets([len(m) for m in slot_maps])
     slot_to_object = torch.tensor([i for m in slot_maps for i in m], dtype=long)
     flat = (slots + object_offsets[atom_scene].unsqueeze(1)).clamp(min=0)
