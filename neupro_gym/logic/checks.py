@@ -281,6 +281,8 @@ class _Checker:
                         needs_binding.append((var, term.line, term.column))
                     else:
                         positive.add(var)
+                elif not usable:
+                    continue  # the predicate is already reported; its arguments mean nothing
                 else:
                     var = self.class_constant(term, extra)
                     if var is None:
