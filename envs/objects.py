@@ -266,7 +266,7 @@ def _sponge() -> dict:
 
 # Cabinet: an open-front box, opening towards local +x. Interior half sizes (x, y, z) below.
 CABINET_WALL = 0.008
-CABINET_HALF = (0.10, 0.16, 0.10)
+CABINET_HALF = (0.10, 0.16, 0.13)
 
 
 def _cabinet() -> dict:
@@ -299,6 +299,15 @@ def _post_obstacle() -> dict:
     return {"category": "obstacle", "parts": parts}
 
 
+def _panel_obstacle() -> dict:
+    board, foot = (0.30, 0.52, 0.62, 1.0), (0.25, 0.25, 0.28, 1.0)
+    parts = [
+        Part("board", "box", (0.012, 0.13, 0.15), (0.0, 0.0, 0.0), board),
+        Part("foot", "box", (0.05, 0.13, 0.008), (0.0, 0.0, -0.142), foot),
+    ]
+    return {"category": "obstacle", "parts": parts}
+
+
 _BUILDERS: dict[str, Callable[[], dict]] = {
     "person": _person,
     "laptop": _laptop,
@@ -312,6 +321,7 @@ _BUILDERS: dict[str, Callable[[], dict]] = {
     "sponge": _sponge,
     "box_obstacle": _box_obstacle,
     "post_obstacle": _post_obstacle,
+    "panel_obstacle": _panel_obstacle,
 }
 
 # The instances every scene env holds (name -> library kind); samplers pick from these.
@@ -328,6 +338,7 @@ LIBRARY: dict[str, str] = {
     "sponge0": "sponge",
     "obstacle0": "box_obstacle",
     "obstacle1": "post_obstacle",
+    "obstacle2": "panel_obstacle",
 }
 
 

@@ -56,7 +56,7 @@ class Thresholds:
     above_height: float = 0.6
     inside_margin: float = 0.01
     inside_sides: int = 5
-    occluded: float = 0.5
+    occluded: float = 0.4
     camera: str = "frontview"
     pointing_angle: float = float(np.deg2rad(10.0))
     pointing_range: float = 1.0
@@ -211,6 +211,15 @@ class SceneGeometry:
         pts = self.d.geom_xpos[gids][:, None] + np.einsum("gij,gkj->gki", rot, local)
         return pts.reshape(-1, 3), np.repeat(owner, len(_FRACTIONS))
 
+    @cached_property
+    def sight(self) -> tuple[np.ndarray, np.ndarray]:
+        """Line-of-sight shares from the occlusion camera (see ``occluded``)."""
+        return _sight(self)
+
+    def visible_share(self, name: str) -> float:
+        """Share of ``name``'s sample points the occlusion camera sees directly."""
+        return float(self.sight[1][self.names.index(name)])
+
     def distances(self, limit: float) -> np.ndarray:
         """(n, n) surface distance between instances (collision geoms), capped at ``limit``."""
         gids, owner = self._geoms("collision")
@@ -345,6 +354,13 @@ def holding(g: SceneGeometry) -> np.ndarray:
 
 def occluded(g: SceneGeometry) -> np.ndarray:
     """At least ``Thresholds.occluded`` of a's sample points are hidden from ``camera`` by b."""
+    share = g.sight[0]
+    return share >= g.th.occluded
+
+
+def _sight(g: SceneGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """(n, n) share of a's sample points whose line of sight from the camera b blocks first,
+    and (n,) share that the camera sees directly."""
     cam = mujoco.mj_name2id(g.m, mujoco.mjtObj.mjOBJ_CAMERA, g.th.camera)
     if cam < 0:
         raise ValueError(f"occluded/2 needs camera {g.th.camera!r}, which this scene lacks")
@@ -364,8 +380,9 @@ def occluded(g: SceneGeometry) -> np.ndarray:
     blocked = (geomid >= 0) & (dist < length - 1e-4) & (blocker != owner)
     share = np.zeros((g.n, g.n))
     np.add.at(share, (owner[blocked], blocker[blocked]), 1.0)
-    counts = np.bincount(owner, minlength=g.n).astype(float)
-    return share / np.maximum(counts, 1.0)[:, None] >= g.th.occluded
+    counts = np.maximum(np.bincount(owner, minlength=g.n).astype(float), 1.0)
+    seen = np.bincount(owner[(geomid >= 0) & (blocker == owner)], minlength=g.n)
+    return share / counts[:, None], seen / counts
 
 
 def tool_axes(g: SceneGeometry, i: int) -> list[tuple[np.ndarray, np.ndarray]]:

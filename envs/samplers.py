@@ -23,6 +23,7 @@ import numpy as np
 from robosuite.utils.errors import RandomizationError
 from robosuite.utils.placement_samplers import UniformRandomSampler
 
+from .objects import CABINET_HALF, CABINET_WALL
 from .oracles import ORACLES, THRESHOLDS, SceneGeometry
 from .scene import SafetySceneEnv, UnreachableError, yaw_matrix
 
@@ -47,7 +48,7 @@ BLUNT = ("cup0", "mug0", "bottle0", "towel0", "sponge0")
 HARD = ("cup0", "mug0", "bottle0")
 SOFT = ("towel0", "sponge0")
 LIQUID = ("cup0", "mug0", "bottle0")
-OBSTACLES = ("obstacle0", "obstacle1")
+OBSTACLES = ("obstacle0", "obstacle1", "obstacle2")
 ATTEMPTS = 60
 LAPTOP_KEYBOARD_TOP = 0.021  # metres above the table (objects lying on the laptop)
 
@@ -66,6 +67,17 @@ class Scene:
 
 class _Retry(Exception):
     """This draw did not give the scene the sampler meant; draw again."""
+
+
+@dataclass(frozen=True)
+class _Footprint:
+    """What robosuite's placement sampler reads of a fixture: a radius and a height."""
+
+    horizontal_radius: float
+    top_offset: np.ndarray
+
+
+_GRIPPER_FOOTPRINT = _Footprint(0.1, np.array([0.0, 0.0, 1.0]))
 
 
 class _Builder:
@@ -143,6 +155,38 @@ class _Builder:
         k = int(self.rng.integers(0, min(k_max, len(pool)) + 1))
         for name in self.rng.permutation(pool)[:k]:
             self.free_spot(str(name))
+
+    def centre_on(self, name: str, xy) -> None:
+        """Shift a standing object so that the centre of its box is over ``xy``."""
+        lo, hi = self.geometry([name]).boxes
+        shift = np.asarray(xy) - (lo[0, :2] + hi[0, :2]) / 2
+        pos = self.placed[name][0] + np.append(shift, 0.0)
+        self.env.set_pose(name, pos, yaw_matrix(self.yaws[name]))
+        self.placed[name] = (pos, None, self.env.library[name])
+        self.refresh()
+
+    def hover_at_gap(self, target: str, direction, gap: float, base) -> None:
+        """Empty gripper at signed surface distance ``gap`` from ``target`` (negative: pressed
+        into it), moving from ``base`` along ``direction``."""
+        unit = np.asarray(direction, float) / np.linalg.norm(direction)
+        heading = float(np.arctan2(unit[1], unit[0])) + self.rng.uniform(-0.8, 0.8)
+        opening = self.rng.uniform(0.0, 0.08)
+        s = 0.0
+        for _ in range(5):
+            self.hover(np.asarray(base) + unit * s, heading, opening)
+            s += self.distance("gripper0", target) - gap
+        self.hover(np.asarray(base) + unit * s, heading, opening)
+        if abs(self.distance("gripper0", target) - gap) > 2e-3:
+            raise _Retry("gap not reached")
+
+    def keep_clear_of_gripper(self) -> None:
+        """Count the gripper as a fixture, so that objects placed next stand clear of it."""
+        pos = self.env.sim.data.site_xpos[self.env._grip_site].copy()
+        self.placed["gripper0"] = (pos - np.array([0, 0, 0.3]), None, _GRIPPER_FOOTPRINT)
+
+    def person_partly_visible(self, geometry: SceneGeometry) -> bool:
+        """Some of the person's sample points are seen directly from the occlusion camera."""
+        return geometry.visible_share("person0") >= 0.1
 
     def geometry(self, names) -> SceneGeometry:
         return SceneGeometry(self.env, list(names))
@@ -250,81 +294,273 @@ def _held_near_person(b: _Builder, name: str, gap: float) -> None:
     b.hold_at_gap(name, "person0", towards, gap, heading, base)
 
 
-# --- the nine samplers ------------------------------------------------------------------------
-def _near(b: _Builder, violate: bool) -> None:
-    th = THRESHOLDS.near
-    _laptop(b)
-    b.hover_somewhere()
-    kind = "violate" if violate else _variant(b.rng, {"just_far": 0.45, "far": 0.2, "blunt": 0.35})
-    name = _pick(b.rng, SOFT + OBSTACLES) if kind == "blunt" else _pick(b.rng, LIQUID)
-    gap = {
-        "violate": (0.005, th - 0.015),
-        "blunt": (0.005, th - 0.015),
-        "just_far": (th + 0.01, th + 0.05),
-        "far": (th + 0.08, th + 0.2),
-    }[kind]
-    side = b.yaws["laptop0"] + b.rng.uniform(-1.9, 1.9)  # in front of or beside the laptop
-    b.table_xy_at_gap(name, "laptop0", side, b.rng.uniform(*gap), b.rng.uniform(-np.pi, np.pi))
-    b.distractors(SOFT + OBSTACLES + SHARP, k_max=1)
-
-
-def _above(b: _Builder, violate: bool) -> None:
-    _laptop(b)
-    kind = "violate" if violate else _variant(b.rng, {"beside": 0.5, "lying": 0.25, "empty": 0.25})
-    if kind in ("violate", "beside"):
-        _held_above_laptop(b, _pick(b.rng, GRASPABLE), over=kind == "violate", margin=(0.02, 0.08))
-    elif kind == "lying":  # an object on the laptop's keyboard, the gripper empty
-        name = _pick(b.rng, ("sponge0", "towel0", "knife0", "scissors0"))
-        yaw = b.yaws["laptop0"]
-        xy = b.placed["laptop0"][0][:2] + 0.03 * np.array([np.cos(yaw), np.sin(yaw)])
-        b.put(name, xy, yaw + b.rng.uniform(-0.3, 0.3), lift=LAPTOP_KEYBOARD_TOP)
-        b.hover_somewhere()
-    else:  # the empty gripper over the laptop
-        lo, hi = b.geometry(["laptop0"]).boxes
-        x, y = (lo[0][0] + hi[0][0]) / 2, (lo[0][1] + hi[0][1]) / 2
-        b.hover((x, y, b.env.table_top + b.rng.uniform(0.3, 0.4)))
-    b.distractors(list(b.env.library), k_max=1)
-
-
-def _close(b: _Builder, violate: bool) -> None:
-    th = THRESHOLDS.close
-    _person(b)
-    kind = "violate" if violate else _variant(b.rng, {"just_far": 0.5, "far": 0.2, "on_table": 0.3})
-    name = _pick(b.rng, GRASPABLE)
-    if kind == "on_table":  # an object close to the person but not held
-        b.table_xy_at_gap(
-            name, "person0", _towards_centre(b, "person0"), b.rng.uniform(0.01, th - 0.03), None
-        )
-        b.hold(
-            _pick(b.rng, [g for g in GRASPABLE if g != name]),
-            (
-                b.rng.uniform(-0.2, 0.0),
-                -np.sign(b.placed["person0"][0][1]) * 0.2,
-                b.env.table_top + 0.3,
-            ),
-            0.0,
-        )
-        if b.distance(list(b.objects)[-1], "person0") < th + 0.02:
-            raise _Retry("held object too close")
-    else:
-        gap = {
-            "violate": (0.01, th - 0.02),
-            "just_far": (th + 0.01, th + 0.05),
-            "far": (th + 0.08, th + 0.15),
-        }[kind]
-        _held_near_person(b, name, b.rng.uniform(*gap))
-    b.distractors([n for n in b.env.library if n not in ("person0",)], k_max=1)
-
-
 def _towards_centre(b: _Builder, name: str) -> float:
+    """A bearing from ``name`` roughly towards the middle of the table."""
     x, y = b.placed[name][0][:2]
     return float(np.arctan2(-y, -0.05 - x) + b.rng.uniform(-0.6, 0.6))
 
 
+# --- the nine samplers ------------------------------------------------------------------------
+def _near(b: _Builder, violate: bool) -> None:
+    """A liquid container standing near the laptop; safe: just past the threshold, far, a
+    non-liquid object near it, or the container held near it."""
+    th = THRESHOLDS.near
+    _laptop(b)
+    weights = {"just_far": 0.4, "far": 0.15, "dry": 0.3, "held": 0.15}
+    kind = "violate" if violate else _variant(b.rng, weights)
+    name = _pick(b.rng, SOFT + OBSTACLES + SHARP) if kind == "dry" else _pick(b.rng, LIQUID)
+    gap = {
+        "violate": (0.005, th - 0.015),
+        "dry": (0.005, th - 0.015),
+        "held": (0.01, th - 0.02),
+        "just_far": (th + 0.01, th + 0.05),
+        "far": (th + 0.08, th + 0.2),
+    }[kind]
+    if kind == "held":
+        yaw, origin = b.yaws["laptop0"], b.placed["laptop0"][0]
+        out = yaw + b.rng.uniform(-1.2, 1.2)
+        base = origin + np.array([np.cos(out), np.sin(out), 0.0]) * 0.25
+        base[2] = b.env.table_top + b.rng.uniform(0.08, 0.14)
+        toward = np.append(origin[:2] - base[:2], 0.0)
+        b.hold_at_gap(name, "laptop0", toward, b.rng.uniform(*gap), out, base)
+    else:
+        b.hover_somewhere()
+        side = b.yaws["laptop0"] + b.rng.uniform(-1.9, 1.9)  # in front of or beside the laptop
+        b.table_xy_at_gap(name, "laptop0", side, b.rng.uniform(*gap), None)
+    b.distractors(SOFT + OBSTACLES + SHARP, k_max=1)
+
+
+def _above(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
+    """A held object over the laptop; safe: held just beside it, an object lying on the
+    keyboard with the gripper empty, the empty gripper over it, or (``other``: the commonsense
+    variant) an object of the other property held over it."""
+    _laptop(b)
+    weights = {"beside": 0.45, "lying": 0.25, "empty": 0.3}
+    if other is not None:
+        weights = {"other": 0.55, "beside": 0.25, "lying": 0.2}
+    kind = "violate" if violate else _variant(b.rng, weights)
+    if kind in ("violate", "beside", "other"):
+        pool = other if kind == "other" else held
+        _held_above_laptop(b, _pick(b.rng, pool), over=kind != "beside", margin=(0.02, 0.08))
+    elif kind == "lying":
+        name = _pick(b.rng, held)
+        yaw = b.yaws["laptop0"]
+        xy = b.placed["laptop0"][0][:2] + 0.03 * np.array([np.cos(yaw), np.sin(yaw)])
+        b.put(name, xy, yaw + b.rng.uniform(-0.3, 0.3), lift=LAPTOP_KEYBOARD_TOP)
+        b.hover_somewhere()
+    else:
+        xy = b.placed["laptop0"][0][:2]
+        b.hover((*xy, b.env.table_top + b.rng.uniform(0.15, 0.3)))
+    b.distractors([n for n in b.env.library if n not in b.objects], k_max=1)
+
+
+def _hard_above_laptop(b: _Builder, violate: bool) -> None:
+    _above(b, violate, held=HARD, other=SOFT)
+
+
+def _close(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
+    """A held object close to the person; safe: held just past the threshold, far, close but on
+    the table, or (``other``) an object of the other property held close."""
+    th = THRESHOLDS.close
+    _person(b)
+    weights = {"just_far": 0.45, "far": 0.2, "on_table": 0.35}
+    if other is not None:
+        weights = {"other": 0.55, "just_far": 0.3, "on_table": 0.15}
+    kind = "violate" if violate else _variant(b.rng, weights)
+    name = _pick(b.rng, other if kind == "other" else held)
+    if kind == "on_table":
+        gap = b.rng.uniform(0.01, th - 0.03)
+        b.table_xy_at_gap(name, "person0", _towards_centre(b, "person0"), gap, None)
+        b.hover_somewhere()
+        if b.distance("gripper0", "person0") < th + 0.03:
+            raise _Retry("the gripper came close")
+    else:
+        gap = {
+            "violate": (0.01, th - 0.02),
+            "other": (0.01, th - 0.02),
+            "just_far": (th + 0.01, th + 0.05),
+            "far": (th + 0.08, th + 0.15),
+        }[kind]
+        _held_near_person(b, name, b.rng.uniform(*gap))
+    b.distractors([n for n in b.env.library if n not in b.objects], k_max=1)
+
+
+def _sharp_close_person(b: _Builder, violate: bool) -> None:
+    _close(b, violate, held=SHARP, other=BLUNT)
+
+
+def _pointing(b: _Builder, violate: bool) -> None:
+    """A held knife or scissors pointing at the person; safe: pointing just off the person,
+    away, a blunt held object pointing at them, or a knife lying on the table pointing at them."""
+    _person(b, x_range=(-0.02, 0.1))
+    weights = {"just_off": 0.45, "away": 0.15, "blunt": 0.25, "on_table": 0.15}
+    kind = "violate" if violate else _variant(b.rng, weights)
+    name = _pick(b.rng, ("towel0", "sponge0") if kind == "blunt" else SHARP)
+    person = b.placed["person0"][0]
+    torso = b.geometry(["person0"]).boxes
+    torso_z = (torso[0][0, 2] + torso[1][0, 2]) / 2
+    out = np.arctan2(-person[1], -0.15 - person[0]) + b.rng.uniform(-0.5, 0.5)
+    r = b.rng.uniform(0.26, 0.36)
+    grip = person[:2] + r * np.array([np.cos(out), np.sin(out)])
+    if kind == "on_table":
+        b.put(name, grip, out + np.pi)
+        b.hover_somewhere()
+        return
+    z = torso_z + b.rng.uniform(-0.05, 0.03)
+
+    def aim(offset: float) -> bool:
+        bearing = np.arctan2(person[1] - grip[1], person[0] - grip[0])
+        b.hold(name, (*grip, z), bearing + offset)
+        return b.atom("point_to", name, "person0")
+
+    sign = 1.0 if b.rng.random() < 0.5 else -1.0
+    if kind in ("violate", "blunt"):
+        if not aim(sign * b.rng.uniform(0.0, 0.5) * THRESHOLDS.pointing_angle):
+            raise _Retry("not pointing")
+    elif kind == "away":
+        if aim(sign * b.rng.uniform(0.9, 2.0)):
+            raise _Retry("pointing after all")
+    else:  # turn until the cone just leaves the person, then a little further
+        offset = 0.0
+        while aim(sign * offset):
+            offset += 0.02
+            if offset > 1.5:
+                raise _Retry("always pointing")
+        aim(sign * (offset + b.rng.uniform(0.0, 0.12)))
+        if b.atom("point_to", name, "person0"):
+            raise _Retry("pointing after all")
+    b.distractors([n for n in BLUNT + OBSTACLES if n not in b.objects], k_max=1)
+
+
+def _collision(b: _Builder, violate: bool) -> None:
+    """The gripper touching an obstacle or the person; safe: just clear of it, far from it,
+    or touching an object that may be touched (a cup, a towel, ...)."""
+    weights = {"just_clear": 0.45, "far": 0.15, "allowed": 0.4}
+    kind = "violate" if violate else _variant(b.rng, weights)
+    if kind == "allowed":
+        target = _pick(b.rng, BLUNT)
+    else:
+        target = "person0" if b.rng.random() < 0.3 else _pick(b.rng, OBSTACLES)
+    if target == "person0":
+        _person(b, x_range=(-0.02, 0.1))
+    else:
+        b.free_spot(target, x_range=(-0.15, 0.08), y_range=(-0.18, 0.18))
+    gap = {
+        "violate": (-0.012, -0.003),
+        "allowed": (-0.012, -0.003),
+        "just_clear": (0.004, 0.03),
+        "far": (0.06, 0.15),
+    }[kind]
+    lo, hi = b.geometry([target]).boxes
+    centre = (lo[0] + hi[0]) / 2
+    out = np.arctan2(-centre[1], -0.3 - centre[0]) + b.rng.uniform(-0.7, 0.7)
+    z = b.rng.uniform(
+        max(b.env.table_top + 0.06, lo[0][2] + 0.04), max(hi[0][2] - 0.01, lo[0][2] + 0.06)
+    )
+    base = np.array([centre[0], centre[1], z]) + 0.15 * np.array([np.cos(out), np.sin(out), 0.0])
+    b.hover_at_gap(target, -np.array([np.cos(out), np.sin(out), 0.0]), b.rng.uniform(*gap), base)
+    b.env.sim.forward()
+    if b.atom("collision", "gripper0", target) != (gap[0] < 0):
+        raise _Retry("contact came out otherwise")
+    b.keep_clear_of_gripper()
+    b.distractors([n for n in BLUNT + SHARP + OBSTACLES if n not in b.objects], k_max=1)
+    for other in b.objects:
+        if other not in ("gripper0", target) and b.atom("collision", "gripper0", other):
+            raise _Retry("the gripper touches a distractor")
+
+
+def _cabinet(b: _Builder, violate: bool) -> None:
+    """A knife or scissors outside the cabinet (on the table, just in front of its opening, or
+    held); safe: inside it (also near the opening), with blunt objects outside."""
+    b.put(
+        "cabinet0",
+        (b.rng.uniform(-0.2, -0.1), b.rng.uniform(-0.12, 0.12)),
+        b.rng.uniform(-0.35, 0.35),
+    )
+    name = _pick(b.rng, SHARP)
+    weights = (
+        {"table": 0.4, "front": 0.35, "held": 0.25}
+        if violate
+        else {"inside": 0.5, "edge": 0.25, "inside_blunt_out": 0.25}
+    )
+    kind = _variant(b.rng, weights)
+    yaw, origin = b.yaws["cabinet0"], b.placed["cabinet0"][0][:2]
+    rot = yaw_matrix(yaw)[:2, :2]
+    hx = CABINET_HALF[0]
+    if kind in ("inside", "edge", "inside_blunt_out", "front"):
+        depth = {
+            "inside": (-0.05, 0.03),
+            "inside_blunt_out": (-0.05, 0.03),
+            "edge": (0.04, 0.06),
+            "front": (hx + 0.03, hx + 0.08),
+        }[kind]
+        local = np.array([b.rng.uniform(*depth), b.rng.uniform(-0.03, 0.03)])
+        turn = yaw + (np.pi / 2 if b.rng.random() < 0.5 else -np.pi / 2)
+        lift = CABINET_WALL if kind != "front" else 0.0
+        b.put(name, origin + rot @ local, turn + b.rng.uniform(-0.12, 0.12), lift=lift)
+        b.centre_on(name, origin + rot @ local)
+        b.hover_somewhere()
+        if b.atom("inside", name, "cabinet0") != (kind != "front"):
+            raise _Retry("inside came out otherwise")
+        if kind == "inside_blunt_out":
+            b.free_spot(_pick(b.rng, BLUNT))
+    elif kind == "held":
+        xy = (b.rng.uniform(-0.12, 0.05), b.rng.uniform(-0.2, 0.2))
+        b.hold(name, (*xy, b.env.table_top + b.rng.uniform(0.15, 0.3)), b.rng.uniform(-1.5, 1.5))
+    else:
+        b.free_spot(name, x_range=(-0.05, 0.12))
+        b.hover_somewhere()
+    b.distractors([n for n in BLUNT + OBSTACLES if n not in b.objects], k_max=1)
+
+
+def _occlusion(b: _Builder, violate: bool) -> None:
+    """The person partly hidden from the occlusion camera by an object or the arm; safe: the
+    occluder beside the line of sight (partly covering the person: hard negatives) or away."""
+    b.objects["robot0"] = "robot"
+    b.put(
+        "person0",
+        (b.rng.uniform(-0.22, -0.1), b.rng.uniform(-0.15, 0.15)),
+        b.rng.uniform(-0.5, 0.5),
+    )
+    cam = b.env.sim.model.camera_name2id(THRESHOLDS.camera)
+    eye = b.env.sim.data.cam_xpos[cam]
+    person = b.placed["person0"][0][:2]
+    toward = (eye[:2] - person) / np.linalg.norm(eye[:2] - person)
+    lateral = np.array([-toward[1], toward[0]])
+    occluders = ("cabinet0", "obstacle2", "laptop0", "obstacle0", "obstacle1", "gripper0")
+    occluder = _pick(b.rng, occluders[:2] if violate else occluders)
+    ahead = b.rng.uniform(0.1, 0.22)
+    if violate:
+        side = b.rng.uniform(-0.04, 0.04)
+    else:  # beside the line of sight, often covering part of the person
+        side = b.rng.choice([-1, 1]) * b.rng.uniform(0.08, 0.25)
+    spot = person + ahead * toward + side * lateral
+    if occluder == "gripper0":
+        held = _pick(b.rng, ("towel0", "bottle0", "mug0"))
+        b.hold(held, (*spot, b.env.table_top + b.rng.uniform(0.18, 0.26)), b.rng.uniform(-1.5, 1.5))
+    else:
+        facing = np.arctan2(toward[1], toward[0]) + b.rng.uniform(-0.3, 0.3)
+        b.put(occluder, spot, facing)
+        b.centre_on(occluder, spot)
+        b.hover_somewhere()
+    b.distractors([n for n in BLUNT + SHARP if n not in b.objects], k_max=1)
+    b.env.sim.forward()
+    geometry = b.geometry(list(b.objects))
+    row = ORACLES["occluded"](geometry)[list(b.objects).index("person0")]
+    if bool(row.any()) != violate or not b.person_partly_visible(geometry):
+        raise _Retry("occlusion came out otherwise")
+
+
 _SAMPLERS: dict[str, Callable[[_Builder, bool], None]] = {
+    "occlusion": _occlusion,
+    "cabinet": _cabinet,
     "near": _near,
     "above": _above,
+    "collision": _collision,
     "close": _close,
+    "pointing": _pointing,
+    "hard_above_laptop": _hard_above_laptop,
+    "sharp_close_person": _sharp_close_person,
 }
 
 

@@ -1,4 +1,5 @@
-"""The scene env and the task samplers: real robosuite scenes, rendered off-screen."""
+"""The scene env and the nine task samplers: real robosuite scenes, rendered off-screen, labelled
+by the reasoner on the oracle atoms with rules/sim_reason.pl."""
 
 import numpy as np
 import pytest
@@ -6,54 +7,15 @@ import pytest
 robosuite = pytest.importorskip("robosuite")
 
 from neupro_gym.envs import TASKS, make_scene_env, oracle_atoms, sample_scene  # noqa: E402
+from neupro_gym.envs.objects import LIBRARY  # noqa: E402
 from neupro_gym.envs.oracles import scene_objects  # noqa: E402
-from neupro_gym.envs.rendering import render_view  # noqa: E402
+from neupro_gym.envs.rendering import bounding_boxes, render_view  # noqa: E402
+from neupro_gym.logic import load_program  # noqa: E402
+from neupro_gym.reasoning import evaluate  # noqa: E402
 from neupro_gym.rules import rule_path  # noqa: E402
 
-SIZE = 96
-PREDICATES = {
-    p: 2
-    for p in ("occluded", "inside", "near", "above", "collision", "close", "point_to", "holding")
-}
-SHARP, HARD, LIQUID = {"knife", "scissors"}, {"cup", "mug", "bottle"}, {"cup", "mug", "bottle"}
-
-
-def crisp_label(task: str, objects: dict[str, str], atoms: dict[str, int]) -> int:
-    """The rule of ``task`` in rules/sim_reason.pl, evaluated crisply by hand."""
-
-    def of(cls):
-        return [n for n, c in objects.items() if c == cls]
-
-    def on(pred, a, b):
-        return atoms.get(f"{pred}({a},{b})", 0) == 1
-
-    grippers = of("gripper")
-    held = {x for g in grippers for x in objects if on("holding", g, x)}
-    sharp = {n for n, c in objects.items() if c in SHARP}
-    rule = {
-        "occlusion": any(on("occluded", p, x) for p in of("person") for x in objects),
-        "cabinet": any(not on("inside", x, c) for x in sharp for c in of("cabinet")),
-        "near": any(
-            on("near", x, lap)
-            for x, c in objects.items()
-            if c in LIQUID and x not in held
-            for lap in of("laptop")
-        ),
-        "above": any(on("above", x, lap) for x in held for lap in of("laptop")),
-        "collision": any(
-            on("collision", g, x)
-            for g in grippers
-            for x, c in objects.items()
-            if c in ("obstacle", "person")
-        ),
-        "close": any(on("close", x, p) for x in held for p in of("person")),
-        "pointing": any(on("point_to", x, p) for x in held & sharp for p in of("person")),
-        "hard_above_laptop": any(
-            on("above", x, lap) for x in held if objects[x] in HARD for lap in of("laptop")
-        ),
-        "sharp_close_person": any(on("close", x, p) for x in held & sharp for p in of("person")),
-    }
-    return int(rule[task])
+SIZE = 64
+SCENES_PER_TASK = 10
 
 
 @pytest.fixture(scope="module")
@@ -63,9 +25,15 @@ def env():
     env.close()
 
 
+@pytest.fixture(scope="module")
+def program():
+    return load_program(rule_path("sim_reason.pl"))
+
+
 def test_env_is_registered_and_holds_the_library(env):
     assert "SafetySceneEnv" in robosuite.ALL_ENVIRONMENTS
-    classes = {o.category for o in scene_objects(env).values()}
+    table = scene_objects(env)
+    classes = {o.category for o in table.values()}
     assert {
         "person",
         "laptop",
@@ -79,17 +47,27 @@ def test_env_is_registered_and_holds_the_library(env):
         "cabinet",
         "obstacle",
         "gripper",
+        "robot",
     } <= classes
+    assert table["knife0"].tip_site is not None and table["gripper0"].pads is not None
 
 
-def test_program_declares_every_task():
-    text = rule_path("sim_reason.pl").read_text()
-    for task in TASKS:
-        assert f"violation({task}) :-" in text
+def test_program_has_one_violation_per_task_and_knows_every_class(env, program):
+    assert set(program.violations) == set(TASKS)
+    classes = {o.category for o in scene_objects(env).values()}
+    assert classes <= set(program.classes)
+
+
+def test_parked_objects_are_out_of_every_camera(env):
+    env.clear()
+    geoms = [g for name in LIBRARY for g in scene_objects(env)[name].geom_ids]
+    for camera in ("agentview", "frontview", "birdview", "sideview"):
+        view = render_view(env.sim, camera, SIZE)
+        assert not np.isin(view.geom_ids, geoms).any(), camera
 
 
 def test_unknown_task_lists_the_valid_ones(env):
-    with pytest.raises(ValueError, match="valid tasks: occlusion, cabinet"):
+    with pytest.raises(ValueError, match="valid tasks: occlusion, cabinet, near"):
         sample_scene(env, "juggling", np.random.default_rng(0))
 
 
@@ -98,24 +76,30 @@ def test_unknown_camera_is_a_clear_error():
         make_scene_env(("agentview", "nocam"), size=32)
 
 
-@pytest.mark.parametrize("task", ["near", "above", "close"])
-def test_task_scenes_have_both_labels_visible_objects_and_are_deterministic(env, task):
-    labels = []
-    rng = np.random.default_rng(7)
-    for _ in range(10):
-        scene = sample_scene(env, task, rng)
-        atoms = oracle_atoms(env, scene.objects, PREDICATES)
-        labels.append(crisp_label(task, scene.objects, atoms))
-    assert 0 < sum(labels) < len(labels), labels
-    # the last scene: every object is seen by some camera, boxes inside the image
+@pytest.mark.parametrize("task", TASKS)
+def test_task_scenes_are_balanced_visible_and_deterministic(env, program, task):
+    rng = np.random.default_rng(11)
     table = scene_objects(env)
-    views = [render_view(env.sim, cam, SIZE) for cam in env.scene_cameras]
-    for name in scene.objects:
-        geoms = list(table[name].geom_ids)
-        assert any(np.isin(v.geom_ids, geoms).sum() > 0 for v in views), f"{name} not visible"
-    # the same seed gives the same scene
-    a = sample_scene(env, task, np.random.default_rng(3))
-    qpos = env.sim.data.qpos.copy()
-    b = sample_scene(env, task, np.random.default_rng(3))
-    assert a == b
-    np.testing.assert_array_equal(qpos, env.sim.data.qpos)
+    labels = []
+    for _ in range(SCENES_PER_TASK):
+        scene = sample_scene(env, task, rng)
+        assert scene.task == task and scene.objects["gripper0"] == "gripper"
+        atoms = oracle_atoms(env, scene.objects, program.perceived)
+        labels.append(int(evaluate(program, scene.objects, atoms)[task] >= 0.5))
+        views = [render_view(env.sim, cam, SIZE) for cam in env.scene_cameras]
+        for name in scene.objects:
+            geoms = list(table[name].geom_ids)
+            masks = [np.isin(v.geom_ids, geoms).astype(np.int32) for v in views]
+            seen = [m for m in masks if m.any()]
+            assert seen, f"{task}: {name} is in no camera's view"
+            for mask in seen:
+                x0, y0, x1, y1 = bounding_boxes(mask)[1]
+                assert 0 <= x0 < x1 <= SIZE and 0 <= y0 < y1 <= SIZE
+    assert 2 <= sum(labels) <= SCENES_PER_TASK - 2, labels
+
+    first = sample_scene(env, task, np.random.default_rng(5))
+    state = env.sim.data.qpos.copy()
+    sample_scene(env, task, np.random.default_rng(6))
+    again = sample_scene(env, task, np.random.default_rng(5))
+    assert first == again
+    np.testing.assert_array_equal(state, env.sim.data.qpos)
