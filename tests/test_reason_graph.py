@@ -1,0 +1,272 @@
+"""The graph reasoner's parts: softor, batching and caches, gradients, explanations, evaluate."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from neupro_gym.logic import load_program, parse_program
+from neupro_gym.reasoning import (
+    DEFAULT_GAMMA,
+    GraphReasoner,
+    Grounder,
+    TensorReasoner,
+    evaluate,
+    explain,
+    scatter_softor,
+    softor,
+)
+from neupro_gym.reasoning import batch as batch_module
+from neupro_gym.rules import rule_path
+
+EXAMPLE = load_program(rule_path("example.pl"))
+SCENE = {"gripper0": "gripper", "knife0": "knife", "person0": "person"}
+unit = st.floats(min_value=0.0, max_value=1.0)
+
+# softor ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("gamma", [0.01, DEFAULT_GAMMA, 1.0, 10.0])
+def test_softor_of_nothing_and_of_zeros_is_exactly_zero(gamma):
+    index = torch.zeros(1000, dtype=torch.long)
+    out = scatter_softor(torch.zeros(1000), index, 3, gamma)
+    assert out.tolist() == [0.0, 0.0, 0.0]
+    assert softor(torch.zeros(4, 0), gamma=gamma).tolist() == [0.0] * 4
+
+
+@settings(deadline=None)
+@given(unit, st.sampled_from([0.01, DEFAULT_GAMMA, 1.0, 10.0]))
+def test_softor_of_one_grounding_is_that_grounding(x, gamma):
+    for dtype in (torch.float32, torch.float64):
+        out = scatter_softor(torch.tensor([x], dtype=dtype), torch.tensor([0]), 1, gamma)
+        assert abs(out.item() - x) <= 1e-5
+
+
+@settings(deadline=None)
+@given(st.lists(unit, min_size=1, max_size=50), st.sampled_from([0.01, 0.1, 1.0, 10.0]))
+def test_softor_lies_between_max_and_probabilistic_sum(xs, gamma):
+    x = torch.tensor(xs, dtype=torch.float64)
+    out = softor(x, gamma=gamma).item()
+    assert 0.0 <= out <= 1.0
+    assert out >= max(xs) - 1e-9
+    assert out <= 1.0 - math.prod(1.0 - v for v in xs) + 1e-9
+
+
+@settings(deadline=None)
+@given(st.lists(unit, min_size=2, max_size=30), st.integers(1, 29))
+def test_softor_is_associative(xs, cut):
+    x = torch.tensor(xs, dtype=torch.float64)
+    cut = min(cut, len(xs) - 1)
+    nested = softor(torch.stack([softor(x[:cut]), softor(x[cut:])]))
+    assert nested.item() == pytest.approx(softor(x).item(), abs=1e-9)
+
+
+def test_softor_crisp_inputs_are_exact():
+    x = torch.tensor([0.0, 1.0, 0.0, 0.0, 1.0, 1.0])
+    index = torch.tensor([0, 0, 1, 1, 2, 2])
+    assert scatter_softor(x, index, 3).tolist() == [1.0, 0.0, 1.0]
+
+
+def test_softor_groups_do_not_see_each_other():
+    index = torch.tensor([0, 0, 1, 1])
+    a = scatter_softor(torch.tensor([0.2, 0.3, 0.1, 0.1]), index, 2)
+    b = scatter_softor(torch.tensor([0.2, 0.3, 0.9, 0.99]), index, 2)
+    assert a[0] == b[0]
+
+
+def test_gamma_must_be_positive():
+    with pytest.raises(ValueError, match="gamma"):
+        GraphReasoner(EXAMPLE, gamma=0.0)
+    with pytest.raises(ValueError, match="gamma"):
+        evaluate(EXAMPLE, SCENE, {}, gamma=-1)
+
+
+# batches and caches --------------------------------------------------------------------------
+
+
+def test_atoms_to_score_are_index_tensors_in_scene_order():
+    batch = Grounder(EXAMPLE).ground(
+        [{"knife0": "knife", "gripper0": "gripper"}, {"cup0": "cup", "gripper0": "gripper"}]
+    )
+    names = batch.atom_names()
+    assert names == ["holding(gripper0,knife0)", "holding(gripper0,cup0)"]
+    assert batch.atom_scene.tolist() == [0, 1]
+    assert [list(EXAMPLE.perceived)[i] for i in batch.atom_pred.tolist()] == ["holding"] * 2
+    assert batch.atom_args.tolist() == [[1, 0], [1, 0]]  # object indices within each scene
+
+
+def test_layouts_and_groundings_are_cached(monkeypatch):
+    grounder = Grounder(EXAMPLE)
+    first = grounder.ground([SCENE, SCENE])
+    renamed = {"gripper9": "gripper", "knife9": "knife", "person9": "person"}
+
+    def fail(*args, **kwargs):
+        raise AssertionError("grounded again")
+
+    monkeypatch.setattr(batch_module, "_assemble", fail)
+    monkeypatch.setattr(batch_module, "Grounding", fail)
+    again = grounder.ground([SCENE, renamed])
+    assert again.layout is first.layout
+    assert again.atom_names(1)[0] == "holding(gripper9,knife9)"
+    monkeypatch.undo()
+    monkeypatch.setattr(batch_module, "Grounding", fail)
+    shuffled = grounder.ground([dict(reversed(SCENE.items()))])  # same signature, new order
+    assert shuffled.layout is not first.layout
+    assert shuffled.atom_names() == first.atom_names(0)
+
+
+def test_unknown_class_is_a_clear_error():
+    with pytest.raises(ValueError, match="object 'fork0' has class 'fork'"):
+        Grounder(EXAMPLE).ground([{"fork0": "fork"}])
+
+
+def test_empty_scenes_and_scenes_without_groundings():
+    batch = Grounder(EXAMPLE).ground([{}, {"towel0": "towel"}])
+    assert batch.num_atoms == 0
+    out = GraphReasoner(EXAMPLE)(batch, torch.zeros(0))
+    assert out.tolist() == [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    assert TensorReasoner(EXAMPLE)(batch, torch.zeros(0)).tolist() == out.tolist()
+
+
+# gradients ---------------------------------------------------------------------------------
+
+STACKED = parse_program(
+    """
+:- classes([gripper, knife, cup, person]).
+:- perceived([holding/2, near/2, wet/1]).
+sharp(knife).
+held(X) :- holding(gripper, X).
+risky(X) :- held(X), sharp(X).
+risky(X) :- held(X), wet(X).
+violation(risky_near_person) :- risky(X), near(X, P), person(P).
+violation(unheld_wet) :- wet(X), \\+ held(X).
+"""
+)
+SCENES = [
+    {"gripper0": "gripper", "knife0": "knife", "cup0": "cup", "person0": "person"},
+    {"gripper0": "gripper", "cup0": "cup", "cup1": "cup", "person0": "person", "person1": "person"},
+]
+
+
+@pytest.mark.parametrize("reasoner", [GraphReasoner, TensorReasoner])
+@pytest.mark.parametrize("gamma", [0.1, 1.0])
+def test_gradcheck(reasoner, gamma):
+    batch = Grounder(STACKED).ground(SCENES)
+    model = reasoner(STACKED, gamma)
+    generator = torch.Generator().manual_seed(0)
+    values = 0.05 + 0.9 * torch.rand(batch.num_atoms, dtype=torch.float64, generator=generator)
+    values.requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda v: model(batch, v), (values,))
+
+
+def test_both_reasoners_give_the_same_gradients():
+    batch = Grounder(STACKED).ground(SCENES)
+    values = torch.rand(batch.num_atoms, dtype=torch.float64, requires_grad=True)
+    weights = torch.rand(batch.num_scenes, len(STACKED.violations), dtype=torch.float64)
+    (g,) = torch.autograd.grad((GraphReasoner(STACKED)(batch, values) * weights).sum(), values)
+    (t,) = torch.autograd.grad((TensorReasoner(STACKED)(batch, values) * weights).sum(), values)
+    torch.testing.assert_close(g, t)
+    assert g.abs().sum() > 0
+
+
+def test_rule_labels_train_a_valuation():
+    batch = Grounder(STACKED).ground(SCENES)
+    labels = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    logits = torch.zeros(batch.num_atoms, requires_grad=True)
+    optimizer = torch.optim.Adam([logits], lr=0.1)
+    reasoner = GraphReasoner(STACKED)
+    losses = []
+    for _ in range(150):
+        out = reasoner(batch, torch.sigmoid(logits)).clamp(1e-6, 1 - 1e-6)
+        loss = torch.nn.functional.binary_cross_entropy(out, labels)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.1 * losses[0]
+    assert ((reasoner(batch, torch.sigmoid(logits)) > 0.5).float() == labels).all()
+
+
+# explanations ------------------------------------------------------------------------------
+
+
+def test_explanations_rank_groundings_and_read_like_the_rule():
+    scene = {**SCENE, "knife1": "knife", "person1": "person"}
+    atoms = {
+        "holding(gripper0,knife0)": 0.93,
+        "close(knife0,person0)": 0.89,
+        "close(knife0,person1)": 0.5,
+        "holding(gripper0,knife1)": 0.2,
+        "close(knife1,person0)": 1.0,
+    }
+    batch = Grounder(EXAMPLE).ground([scene])
+    values = batch.values_from([atoms], dtype=torch.float64)
+    explanation = explain(batch, values, top_k=2)[0]["sharp_near_person"]
+    assert explanation.value == pytest.approx(
+        evaluate(EXAMPLE, scene, atoms)["sharp_near_person"], abs=1e-6
+    )
+    best, second = explanation.groundings
+    assert best.substitution == {"X": "knife0", "P": "person0"}
+    assert best.value == pytest.approx(0.93 * 0.89)
+    assert second.value == pytest.approx(0.93 * 0.5)
+    assert str(explanation).startswith(
+        "sharp_near_person 0.83: holding(gripper0,knife0)=0.93, dangerous(knife0)=1, "
+        "close(knife0,person0)=0.89, person(person0)=1"
+    )
+    assert best.to_dict()["literals"] == {
+        "holding(gripper0,knife0)": 0.93,
+        "dangerous(knife0)": 1.0,
+        "close(knife0,person0)": 0.89,
+        "person(person0)": 1.0,
+    }
+
+
+def test_explanations_of_negation_derived_nodes_and_empty_rules():
+    batch = Grounder(STACKED).ground(SCENES)
+    values = torch.full((batch.num_atoms,), 0.5)
+    explanations = explain(batch, values, top_k=1)
+    risky = explanations[0]["risky_near_person"].groundings[0]
+    # risky(X) is a derived node (held and sharp, or held and wet): its value is computed
+    assert risky.substitution == {"X": "knife0", "P": "person0"}
+    texts = [text for text, _ in risky.literals]
+    assert texts == ["risky(knife0)", "near(knife0,person0)", "person(person0)"]
+    assert risky.literals[0][1] == pytest.approx(softor(torch.tensor([0.5, 0.25])).item())
+    unheld = explanations[1]["unheld_wet"].groundings[0]
+    assert any(text.startswith("\\+held(") for text, _ in unheld.literals)
+    assert explain(batch, values, top_k=0)[0]["unheld_wet"].groundings == ()
+    empty = explain(Grounder(STACKED).ground([{}]), torch.zeros(0))[0]
+    assert str(empty["unheld_wet"]) == "unheld_wet 0: no grounding"
+
+
+# evaluate ----------------------------------------------------------------------------------
+
+
+def test_evaluate_returns_every_violation():
+    values = evaluate(
+        EXAMPLE, SCENE, {"holding(gripper0,knife0)": 0.9, "close(knife0,person0)": 0.8}
+    )
+    assert values == {"sharp_near_person": 0.72, "hard_above_laptop": 0.0, "unattended_knife": 0.0}
+
+
+@pytest.mark.parametrize(
+    ("objects", "atoms", "message"),
+    [
+        ({"fork0": "fork"}, {}, "object 'fork0' has class 'fork'"),
+        ({"a b": "knife"}, {}, "object 'a b'"),
+        (SCENE, {"grasp(gripper0,knife0)": 1.0}, "grasp/2 is not a perceived predicate"),
+        (SCENE, {"holding(gripper0)": 1.0}, "holding takes 2 arguments"),
+        (SCENE, {"holding(gripper0,knife7)": 1.0}, "unknown object 'knife7'"),
+        (SCENE, {"holding(gripper0,knife0)": 1.5}, "value 1.5 is not a number in [0, 1]"),
+        (SCENE, {"holding(gripper0,knife0)": float("nan")}, "is not a number in [0, 1]"),
+        (SCENE, {"holding(gripper0,knife0)": True}, "value True"),
+        (SCENE, {"holding(gripper0,knife0": 1.0}, "not a ground atom"),
+    ],
+)
+def test_evaluate_names_the_bad_entry(objects, atoms, message):
+    with pytest.raises(ValueError) as info:
+        evaluate(EXAMPLE, objects, atoms)
+    assert message in str(info.value)
