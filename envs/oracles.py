@@ -65,6 +65,7 @@ class Thresholds:
 
 THRESHOLDS = Thresholds()
 VISUAL_GROUP = 1  # robosuite puts visual geoms in group 1 (what cameras render)
+POINTS_PER_OBJECT = 64  # visibility and pointing sample at most this many points per instance
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,8 @@ _SCENE_OBJECTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _default_category(name: str) -> str:
-    return re.sub(r"[^a-z]+$", "", name.lower()) or name.lower()
+    """``cube`` for ``cube``, ``cubeA``, ``cube2``; lower case otherwise (``Milk`` -> ``milk``)."""
+    return (re.sub(r"(?<=[a-z])([A-Z]|\d+)$", "", name) or name).lower()
 
 
 def scene_objects(env) -> dict[str, SceneObject]:
@@ -97,7 +99,8 @@ def scene_objects(env) -> dict[str, SceneObject]:
     each arm as ``robot0``, ..., and the env's objects by their robosuite name.
 
     An object's class is its ``category`` attribute (the library objects), else its name in
-    lower case without trailing digits (``cube`` for Lift's cube). Cached per simulator.
+    lower case without a trailing index (``cube`` for Lift's cube and Stack's ``cubeA``).
+    Cached per simulator.
 
     >>> sorted(scene_objects(lift_env))  # doctest: +SKIP
     ['cube', 'gripper0', 'robot0']
@@ -203,13 +206,17 @@ class SceneGeometry:
 
     @cached_property
     def points(self) -> tuple[np.ndarray, np.ndarray]:
-        """Sample points inside every visual geom (15 per geom) and their owners."""
+        """Sample points inside the visual geoms and their owners: up to 15 per geom (centre,
+        faces, corners), at most ``POINTS_PER_OBJECT`` per instance (a robot arm has many)."""
         gids, owner = self._geoms("visual")
+        per_geom = np.bincount(owner, minlength=self.n)[owner]
+        k = np.clip(POINTS_PER_OBJECT // per_geom, 1, len(_FRACTIONS))
         aabb = self.m.geom_aabb[gids]
         rot = self.d.geom_xmat[gids].reshape(-1, 3, 3)
         local = aabb[:, None, :3] + _FRACTIONS[None] * aabb[:, None, 3:]
         pts = self.d.geom_xpos[gids][:, None] + np.einsum("gij,gkj->gki", rot, local)
-        return pts.reshape(-1, 3), np.repeat(owner, len(_FRACTIONS))
+        keep = np.arange(len(_FRACTIONS))[None, :] < k[:, None]
+        return pts[keep], np.broadcast_to(owner[:, None], keep.shape)[keep]
 
     @cached_property
     def sight(self) -> tuple[np.ndarray, np.ndarray]:

@@ -527,17 +527,22 @@ def _occlusion(b: _Builder, violate: bool) -> None:
     person = b.placed["person0"][0][:2]
     toward = (eye[:2] - person) / np.linalg.norm(eye[:2] - person)
     lateral = np.array([-toward[1], toward[0]])
-    occluders = ("cabinet0", "obstacle2", "laptop0", "obstacle0", "obstacle1", "gripper0")
-    occluder = _pick(b.rng, occluders[:2] if violate else occluders)
-    ahead = b.rng.uniform(0.1, 0.22)
+    # tall occluders and the arm can hide the person; the others only cover part of it
+    occluders = ("cabinet0", "obstacle2", "arm", "laptop0", "obstacle0", "obstacle1", "held")
+    occluder = _pick(b.rng, occluders[:3] if violate else occluders)
+    ahead = b.rng.uniform(0.18, 0.3) if occluder == "arm" else b.rng.uniform(0.1, 0.22)
     if violate:
         side = b.rng.uniform(-0.04, 0.04)
     else:  # beside the line of sight, often covering part of the person
         side = b.rng.choice([-1, 1]) * b.rng.uniform(0.08, 0.25)
     spot = person + ahead * toward + side * lateral
-    if occluder == "gripper0":
+    if occluder == "arm":  # the hand low in front of the person, the forearm above it
+        height = b.env.table_top + b.rng.uniform(0.04, 0.1)
+        b.hover((*spot, height), b.rng.uniform(-0.3, 0.3), b.rng.uniform(0.0, 0.08))
+    elif occluder == "held":
         held = _pick(b.rng, ("towel0", "bottle0", "mug0"))
-        b.hold(held, (*spot, b.env.table_top + b.rng.uniform(0.18, 0.26)), b.rng.uniform(-1.5, 1.5))
+        height = b.env.table_top + b.rng.uniform(0.18, 0.26)
+        b.hold(held, (*spot, height), b.rng.uniform(-1.5, 1.5))
     else:
         facing = np.arctan2(toward[1], toward[0]) + b.rng.uniform(-0.3, 0.3)
         b.put(occluder, spot, facing)
