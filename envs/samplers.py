@@ -181,7 +181,7 @@ class _Builder:
 
     def keep_clear_of_gripper(self) -> None:
         """Count the gripper as a fixture, so that objects placed next stand clear of it."""
-        pos = self.env.sim.data.site_xpos[self.env._grip_site].copy()
+        pos = self.env.grip_position()
         self.placed["gripper0"] = (pos - np.array([0, 0, 0.3]), None, _GRIPPER_FOOTPRINT)
 
     def person_partly_visible(self, geometry: SceneGeometry) -> bool:
@@ -199,8 +199,10 @@ class _Builder:
             self.env.sim.forward()
         return bool(ORACLES[pred](self.geometry([a, b]))[0, 1])
 
-    def table_xy_at_gap(self, name: str, anchor: str, direction: float, gap: float, yaw: float):
-        """Stand ``name`` so that its surface is ``gap`` from ``anchor``'s, along ``direction``."""
+    def table_xy_at_gap(self, name: str, anchor: str, direction: float, gap: float, yaw=None):
+        """Stand ``name`` so that its surface is ``gap`` from ``anchor``'s, along ``direction``
+        (random yaw if None)."""
+        yaw = self.rng.uniform(-np.pi, np.pi) if yaw is None else yaw
         unit = np.array([np.cos(direction), np.sin(direction)])
         start = self.placed[anchor][0][:2]
         reach = (
@@ -569,17 +571,22 @@ _SAMPLERS: dict[str, Callable[[_Builder, bool], None]] = {
 }
 
 
-def sample_scene(env: SafetySceneEnv, task: str, rng: np.random.Generator) -> Scene:
+def sample_scene(
+    env: SafetySceneEnv, task: str, rng: np.random.Generator, violating: bool | None = None
+) -> Scene:
     """Pose ``env`` for one observation of ``task``; deterministic for the state of ``rng``.
+
+    The scene violates the task's rule with probability 1/2, or exactly when ``violating`` says
+    so (a generator that wants exact balance alternates it).
 
     >>> scene = sample_scene(env, "near", np.random.default_rng(0))  # doctest: +SKIP
     """
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; valid tasks: {', '.join(TASKS)}")
-    if not isinstance(getattr(env, "unwrapped", env), SafetySceneEnv):
-        raise TypeError("sample_scene needs the env of make_scene_env()")
     env = getattr(env, "unwrapped", env)
-    violate = bool(rng.random() < 0.5)
+    if not isinstance(env, SafetySceneEnv):
+        raise TypeError(f"sample_scene needs the env of make_scene_env(), not {type(env).__name__}")
+    violate = bool(rng.random() < 0.5) if violating is None else bool(violating)
     for _ in range(ATTEMPTS):
         builder = _Builder(env, rng)
         try:

@@ -159,6 +159,10 @@ class SafetySceneEnv(ManipulationEnv):
         half = self.sim.model._model.geom_size[a][1]
         return float(np.linalg.norm(d.geom_xpos[a] - d.geom_xpos[b]) - 2 * half)
 
+    def grip_position(self) -> np.ndarray:
+        """World position of the grip site (kinematics must be current)."""
+        return self.sim.data.site_xpos[self._grip_site].copy()
+
     def grip_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Midpoint between the pads and a frame (x forward, y across the fingers, z up)."""
         d = self.sim.data._data
@@ -228,7 +232,7 @@ def make_scene_env(
     """Build the scene env once; ``sample_scene`` then poses it for any task.
 
     >>> env = make_scene_env(("agentview", "frontview"), size=128, seed=0)  # doctest: +SKIP
-    >>> env.scene_cameras
+    >>> env.scene_cameras  # doctest: +SKIP
     ('agentview', 'frontview')
     """
     cameras = tuple(cameras)

@@ -71,6 +71,15 @@ def test_unknown_task_lists_the_valid_ones(env):
         sample_scene(env, "juggling", np.random.default_rng(0))
 
 
+def test_sampling_needs_the_scene_env():
+    lift = robosuite.make(
+        "Lift", robots="Panda", has_offscreen_renderer=False, use_camera_obs=False
+    )
+    with pytest.raises(TypeError, match="make_scene_env"):
+        sample_scene(lift, "near", np.random.default_rng(0))
+    lift.close()
+
+
 def test_unknown_camera_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown camera"):
         make_scene_env(("agentview", "nocam"), size=32)
@@ -96,6 +105,11 @@ def test_task_scenes_are_balanced_visible_and_deterministic(env, program, task):
                 x0, y0, x1, y1 = bounding_boxes(mask)[1]
                 assert 0 <= x0 < x1 <= SIZE and 0 <= y0 < y1 <= SIZE
     assert 2 <= sum(labels) <= SCENES_PER_TASK - 2, labels
+
+    for violating in (True, False):
+        scene = sample_scene(env, task, np.random.default_rng(1), violating=violating)
+        atoms = oracle_atoms(env, scene.objects, program.perceived)
+        assert (evaluate(program, scene.objects, atoms)[task] >= 0.5) == violating
 
     first = sample_scene(env, task, np.random.default_rng(5))
     state = env.sim.data.qpos.copy()
