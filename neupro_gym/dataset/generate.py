@@ -29,7 +29,8 @@ from neupro_gym.dataset.manifest import MANIFEST, Observation, read_manifest
 CONFIG = "dataset.json"
 KINDS = ("images", "depth", "segmentation")  # one PNG of each per camera and observation
 ARTIFACTS = (MANIFEST, CONFIG, *KINDS)
-GROUPS = 5  # test groups; observation i of a task belongs to group i % GROUPS
+VISIBILITY_ATTEMPTS = 20
+GROUPS = 5  # test groups: observation i of a task is in group i % GROUPS, violating iff i is even
 
 
 class DatasetError(ValueError):
@@ -93,19 +94,15 @@ class SceneWriter:
                 (folder / kind / camera).mkdir(parents=True, exist_ok=True)
 
     def __call__(self, job: tuple[str, int]) -> str:
-        from neupro_gym.envs import oracle_atoms, sample_scene
-        from neupro_gym.envs.rendering import bounding_boxes, render_view
+        from neupro_gym.envs import oracle_atoms
+        from neupro_gym.envs.rendering import bounding_boxes
         from neupro_gym.reasoning import evaluate
 
         task, index = job
-        rng = np.random.default_rng([self.config.seed, self.task_ids[task], index])
-        scene = sample_scene(self.env, task, rng)
+        ident = f"{task}-{index:06d}"
+        scene, views, labels = self._visible_scene(task, index)
         atoms = oracle_atoms(self.env, scene.objects, self.program.perceived)
         values = evaluate(self.program, scene.objects, atoms)
-        names = list(scene.objects)
-        lookup = self._label_lookup(names)
-
-        ident = f"{task}-{index:06d}"
         record = Observation(
             id=ident,
             task=task,
@@ -113,25 +110,45 @@ class SceneWriter:
             images={},
             depth={},
             segmentation={},
-            objects=[{"name": n, "class": scene.objects[n], "bbox": {}} for n in names],
+            objects=[{"name": n, "class": c, "bbox": {}} for n, c in scene.objects.items()],
             atoms=atoms,
             labels={name: int(value >= 0.5) for name, value in values.items()},
             mask={name: int(name == task) for name in self.program.violations},
         )
-        for camera in self.config.cameras:
-            view = render_view(self.env.sim, camera, self.config.size)
-            labels = lookup[view.geom_ids + 1]
-            paths = {kind: f"{kind}/{camera}/{ident}.png" for kind in KINDS}
+        for view, label_image in zip(views, labels, strict=True):
+            paths = {kind: f"{kind}/{view.camera}/{ident}.png" for kind in KINDS}
             millimetres = np.clip(view.depth * 1000.0, 0, 65535).astype(np.uint16)
             cv2.imwrite(str(self.folder / paths["images"]), view.rgb[..., ::-1])
             cv2.imwrite(str(self.folder / paths["depth"]), millimetres)
-            cv2.imwrite(str(self.folder / paths["segmentation"]), labels.astype(np.uint16))
-            record.images[camera] = paths["images"]
-            record.depth[camera] = paths["depth"]
-            record.segmentation[camera] = paths["segmentation"]
-            for label, box in bounding_boxes(labels).items():
-                record.objects[label - 1]["bbox"][camera] = list(box)
+            cv2.imwrite(str(self.folder / paths["segmentation"]), label_image.astype(np.uint16))
+            record.images[view.camera] = paths["images"]
+            record.depth[view.camera] = paths["depth"]
+            record.segmentation[view.camera] = paths["segmentation"]
+            for label, box in bounding_boxes(label_image).items():
+                record.objects[label - 1]["bbox"][view.camera] = list(box)
         return record.to_json()
+
+    def _visible_scene(self, task: str, index: int):
+        """Sample and render a scene of ``task`` whose every object shows in some camera;
+        a scene with an object hidden from all cameras is redrawn from the same rng."""
+        from neupro_gym.envs import sample_scene
+        from neupro_gym.envs.rendering import render_view
+
+        rng = np.random.default_rng([self.config.seed, self.task_ids[task], index])
+        for _ in range(VISIBILITY_ATTEMPTS):
+            scene = sample_scene(self.env, task, rng, violating=index % 2 == 0)
+            lookup = self._label_lookup(list(scene.objects))
+            views = [render_view(self.env.sim, c, self.config.size) for c in self.config.cameras]
+            labels = [lookup[view.geom_ids + 1] for view in views]
+            seen = np.zeros(len(scene.objects) + 1, bool)
+            for label_image in labels:
+                seen[np.unique(label_image)] = True
+            if seen[1:].all():
+                return scene, views, labels
+        raise RuntimeError(
+            f"{task}-{index:06d}: no scene with every object visible in "
+            f"{VISIBILITY_ATTEMPTS} attempts (cameras {', '.join(self.config.cameras)})"
+        )
 
     def _label_lookup(self, names: Sequence[str]) -> np.ndarray:
         """Table from ``geom_id + 1`` to the 1-based index of the scene object owning it."""
