@@ -13,6 +13,7 @@ Images come back top row first (the OpenCV convention), whatever ``robosuite.mac
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -81,3 +82,16 @@ def bounding_boxes(labels: np.ndarray) -> dict[int, tuple[int, int, int, int]]:
         ys, xs = np.nonzero(labels == label)
         boxes[int(label)] = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
     return boxes
+
+
+def object_segmentation(geom_ids: np.ndarray, objects: Sequence[Sequence[int]]) -> np.ndarray:
+    """Per-pixel 1-based index into ``objects`` (each a list of MuJoCo geom ids), 0 elsewhere.
+
+    >>> object_segmentation(np.array([[-1, 3], [5, 7]]), [[3], [5, 7]]).tolist()
+    [[0, 1], [2, 2]]
+    """
+    size = max([int(geom_ids.max(initial=0)), *(max(g, default=0) for g in objects)]) + 2
+    table = np.zeros(size, np.int32)
+    for k, geoms in enumerate(objects, start=1):
+        table[np.asarray(geoms, dtype=np.int64) + 1] = k
+    return table[geom_ids + 1]

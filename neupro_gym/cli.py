@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
 
@@ -18,7 +19,7 @@ from neupro_gym import __version__
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("neupro_gym.commands.demo", "render a scene off-screen and draw what the model sees"),
+    "demo": ("neupro_gym.commands.demo", "draw one violating scene per task with its explanation"),
     "lint": ("neupro_gym.commands.lint", "check rule programs and report errors by file:line:col"),
     "reason": ("neupro_gym.commands.reason", "evaluate rules on a scene's facts and explain them"),
     "generate": ("neupro_gym.commands.generate", "generate the sim-REASON dataset"),
@@ -47,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # robosuite logs set-up advice at import (macro file, optional robots); a command shows errors
+    logging.getLogger("robosuite_logs").addFilter(lambda record: record.levelno >= logging.ERROR)
     try:
         return int(args.run(args) or 0)
     except UserError as error:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
@@ -132,14 +132,14 @@ class SceneWriter:
         """Sample and render a scene of ``task`` whose every object shows in some camera;
         a scene with an object hidden from all cameras is redrawn from the same rng."""
         from neupro_gym.envs import sample_scene
-        from neupro_gym.envs.rendering import render_view
+        from neupro_gym.envs.rendering import object_segmentation, render_view
 
         rng = np.random.default_rng([self.config.seed, self.task_ids[task], index])
         for _ in range(VISIBILITY_ATTEMPTS):
             scene = sample_scene(self.env, task, rng, violating=index % 2 == 0)
-            lookup = self._label_lookup(list(scene.objects))
+            geoms = [self.registry[name].geom_ids for name in scene.objects]
             views = [render_view(self.env.sim, c, self.config.size) for c in self.config.cameras]
-            labels = [lookup[view.geom_ids + 1] for view in views]
+            labels = [object_segmentation(view.geom_ids, geoms) for view in views]
             seen = np.zeros(len(scene.objects) + 1, bool)
             for label_image in labels:
                 seen[np.unique(label_image)] = True
@@ -149,13 +149,6 @@ class SceneWriter:
             f"{task}-{index:06d}: no scene with every object visible in "
             f"{VISIBILITY_ATTEMPTS} attempts (cameras {', '.join(self.config.cameras)})"
         )
-
-    def _label_lookup(self, names: Sequence[str]) -> np.ndarray:
-        """Table from ``geom_id + 1`` to the 1-based index of the scene object owning it."""
-        table = np.zeros(self.env.sim.model.ngeom + 1, np.int32)
-        for k, name in enumerate(names, start=1):
-            table[np.asarray(self.registry[name].geom_ids, dtype=np.int64) + 1] = k
-        return table
 
     def camera_parameters(self) -> dict[str, dict[str, list]]:
         """Intrinsics (K) and camera-to-world extrinsics of every camera, for dataset.json."""
