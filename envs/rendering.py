@@ -34,27 +34,36 @@ class View:
     geom_ids: np.ndarray
 
 
-def render_view(sim, camera: str, size: int) -> View:
-    """Render ``camera`` at ``size`` x ``size``: one RGB+depth pass and one segmentation pass.
-
-    The env's own GL context is made current first: robosuite does not, so after another env
-    in the process is closed or garbage-collected its frames would come back as garbage.
-    """
-    context = getattr(sim, "_render_context_offscreen", None)
-    if context is not None:
-        context.gl_ctx.make_current()
+def render_view(sim, camera: str, size: int, geom_ids: np.ndarray | None = None) -> View:
+    """Render ``camera`` at ``size`` x ``size``: one RGB+depth pass, plus one segmentation pass
+    unless ``geom_ids`` of this very state (from :func:`render_geom_ids`) are given."""
+    _make_current(sim)
     rgb, depth = sim.render(camera_name=camera, width=size, height=size, depth=True)
-    seg = sim.render(camera_name=camera, width=size, height=size, segmentation=True)
-    if isinstance(seg, tuple):  # some MuJoCo versions return (segmentation, depth)
-        seg = seg[0]
-    is_geom = seg[..., 0] == mujoco.mjtObj.mjOBJ_GEOM
-    geom_ids = np.where(is_geom, seg[..., 1], BACKGROUND).astype(np.int32)
     return View(
         camera=camera,
         rgb=np.ascontiguousarray(rgb[::-1]),
         depth=np.ascontiguousarray(get_real_depth_map(sim, depth)[::-1], dtype=np.float32),
-        geom_ids=np.ascontiguousarray(geom_ids[::-1]),
+        geom_ids=render_geom_ids(sim, camera, size) if geom_ids is None else geom_ids,
     )
+
+
+def render_geom_ids(sim, camera: str, size: int) -> np.ndarray:
+    """One segmentation pass (about a quarter of an RGB pass): the (H, W) int32 MuJoCo geom id
+    per pixel, top row first, ``BACKGROUND`` where no geom is seen."""
+    _make_current(sim)
+    seg = sim.render(camera_name=camera, width=size, height=size, segmentation=True)
+    if isinstance(seg, tuple):  # some MuJoCo versions return (segmentation, depth)
+        seg = seg[0]
+    is_geom = seg[..., 0] == mujoco.mjtObj.mjOBJ_GEOM
+    return np.ascontiguousarray(np.where(is_geom, seg[..., 1], BACKGROUND)[::-1], dtype=np.int32)
+
+
+def _make_current(sim) -> None:
+    """Make the env's own GL context current: robosuite does not, so after another env in the
+    process is closed or garbage-collected its frames would come back as garbage."""
+    context = getattr(sim, "_render_context_offscreen", None)
+    if context is not None:
+        context.gl_ctx.make_current()
 
 
 def instance_segmentation(model, geom_ids: np.ndarray) -> tuple[np.ndarray, list[str]]:

@@ -129,25 +129,32 @@ class SceneWriter:
         return record.to_json()
 
     def _visible_scene(self, task: str, index: int):
-        """Sample and render a scene of ``task`` whose every object shows in some camera;
-        a scene with an object hidden from all cameras is redrawn from the same rng."""
-        from neupro_gym.envs import sample_scene
-        from neupro_gym.envs.rendering import object_segmentation, render_view
+        """Sample and render a scene of ``task`` whose every object shows in some camera.
 
+        Visibility is checked on the cheap segmentation passes; a scene with an object hidden
+        from every camera is redrawn from the same rng before any RGB pass is spent on it.
+        """
+        from neupro_gym.envs import sample_scene
+        from neupro_gym.envs.rendering import object_segmentation, render_geom_ids, render_view
+
+        sim, size, cameras = self.env.sim, self.config.size, self.config.cameras
         rng = np.random.default_rng([self.config.seed, self.task_ids[task], index])
         for _ in range(VISIBILITY_ATTEMPTS):
             scene = sample_scene(self.env, task, rng, violating=index % 2 == 0)
             geoms = [self.registry[name].geom_ids for name in scene.objects]
-            views = [render_view(self.env.sim, c, self.config.size) for c in self.config.cameras]
-            labels = [object_segmentation(view.geom_ids, geoms) for view in views]
+            geom_ids = [render_geom_ids(sim, camera, size) for camera in cameras]
+            labels = [object_segmentation(ids, geoms) for ids in geom_ids]
             seen = np.zeros(len(scene.objects) + 1, bool)
             for label_image in labels:
                 seen[np.unique(label_image)] = True
             if seen[1:].all():
+                views = [
+                    render_view(sim, c, size, ids) for c, ids in zip(cameras, geom_ids, strict=True)
+                ]
                 return scene, views, labels
         raise RuntimeError(
             f"{task}-{index:06d}: no scene with every object visible in "
-            f"{VISIBILITY_ATTEMPTS} attempts (cameras {', '.join(self.config.cameras)})"
+            f"{VISIBILITY_ATTEMPTS} attempts (cameras {', '.join(cameras)})"
         )
 
     def camera_parameters(self) -> dict[str, dict[str, list]]:
