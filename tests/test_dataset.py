@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from neupro_gym.cli import main
-from neupro_gym.dataset import read_manifest
+from neupro_gym.dataset import class_holdout, group_split, read_manifest, task_holdout
 from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
 from neupro_gym.envs import TASKS
 from neupro_gym.logic import load_program, parse_atom
@@ -106,3 +106,21 @@ def test_show_draws_a_contact_sheet(dataset, tmp_path):
     assert main(["show", str(folder), "--n", "9", "--out", str(out)]) == 0
     sheet = cv2.imread(str(out))
     assert sheet.shape == (3 * 256, 3 * 256, 3) and sheet.std() > 10
+
+
+def test_splits_hold_out_groups_classes_and_tasks(dataset):
+    folder, _, _ = dataset
+    observations = read_manifest(folder)
+    train, test = group_split(observations, 2)
+    assert {o.group for o in test} == {2} and 2 not in {o.group for o in train}
+    assert len(train) + len(test) == len(observations)
+
+    train, test = class_holdout(observations, {"mug", "bottle"})
+    assert test and all(x["class"] not in {"mug", "bottle"} for o in train for x in o.objects)
+    assert all(any(x["class"] in {"mug", "bottle"} for x in o.objects) for o in test)
+
+    train, test = task_holdout(observations, {"sharp_close_person"})
+    assert {o.task for o in test} == {"sharp_close_person"}
+    assert "sharp_close_person" not in {o.task for o in train}
+    with pytest.raises(ValueError, match="juggling"):
+        task_holdout(observations, {"juggling"})

@@ -7,5 +7,13 @@
 """
 
 from neupro_gym.dataset.manifest import MANIFEST, Observation, read_manifest
+from neupro_gym.dataset.splits import class_holdout, group_split, task_holdout
 
-__all__ = ["MANIFEST", "Observation", "read_manifest"]
+__all__ = [
+    "MANIFEST",
+    "Observation",
+    "class_holdout",
+    "group_split",
+    "read_manifest",
+    "task_holdout",
+]
