@@ -12,7 +12,8 @@ from neupro_gym.rules import rule_path
 def test_clean_program(capsys):
     assert main(["lint", str(rule_path("example.pl"))]) == 0
     out = capsys.readouterr().out
-    assert out.strip().endswith("ok: 3 violations, 3 derived or background predicates, 7 classes")
+    summary = "ok: 3 violations, 2 background and 1 derived predicates, 7 classes"
+    assert out.strip().endswith(summary)
 
 
 def test_errors_and_warnings_are_located(tmp_path, capsys):
@@ -35,7 +36,7 @@ def test_errors_and_warnings_are_located(tmp_path, capsys):
         f"{bad}:6:1: end of file in clause: expected '.'",
         f"{warn}:2:23: warning: singleton variable X",
         f"{warn}:2:33: warning: singleton variable Y",
-        f"{warn}: ok: 1 violations, 0 derived or background predicates, 1 classes",
+        f"{warn}: ok: 1 violations, 0 background and 0 derived predicates, 1 classes",
     ]
     assert main(["lint", str(warn)]) == 0
 

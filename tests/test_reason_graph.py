@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import doctest
+import importlib
 import math
 
 import pytest
@@ -270,3 +272,21 @@ def test_evaluate_names_the_bad_entry(objects, atoms, message):
     with pytest.raises(ValueError) as info:
         evaluate(EXAMPLE, objects, atoms)
     assert message in str(info.value)
+
+
+def test_inputs_are_checked():
+    batch = Grounder(EXAMPLE).ground([SCENE])
+    with pytest.raises(ValueError, match="another program"):
+        GraphReasoner(STACKED)(batch, torch.zeros(batch.num_atoms))
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        TensorReasoner(EXAMPLE)(batch, torch.zeros(4))
+    assert batch.to("cpu").layout is batch.layout
+
+
+@pytest.mark.parametrize(
+    "module", ["__init__", "batch", "evaluate", "explain", "graph", "softor", "tensor"]
+)
+def test_docstring_examples(module):
+    name = "neupro_gym.reasoning" if module == "__init__" else f"neupro_gym.reasoning.{module}"
+    result = doctest.testmod(importlib.import_module(name))
+    assert result.failed == 0 and result.attempted > 0

@@ -29,9 +29,10 @@ def run(args: argparse.Namespace) -> int:
         if program is None:
             failed = True
         else:
+            background = sum(program.is_background(name) for name in program.derived)
             print(
-                f"{path}: ok: {len(program.violations)} violations, "
-                f"{len(program.derived)} derived or background predicates, "
+                f"{path}: ok: {len(program.violations)} violations, {background} background and "
+                f"{len(program.derived) - background} derived predicates, "
                 f"{len(program.classes)} classes"
             )
     return 1 if failed else 0

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import torch
 from torch import Tensor
@@ -55,6 +55,9 @@ class GraphLayer:
     num_out: int
 
 
+_LAYER_TENSORS = ("src", "sign", "bias", "lit_conj", "conj_out")
+
+
 @dataclass(frozen=True)
 class _Layout:
     """Everything about a batch that depends only on the classes of its objects."""
@@ -70,6 +73,31 @@ class _Layout:
     node_offsets: tuple[tuple[int, ...], ...]  # per grounding layer, per scene: first node
     conj_offsets: tuple[tuple[int, ...], ...]  # per grounding layer, per scene: first conj
     layer_starts: tuple[int, ...]  # per grounding layer: first value index of its nodes
+    moved: dict[str, _Layout] = field(default_factory=dict, compare=False, repr=False)
+
+    def on(self, device: torch.device) -> _Layout:
+        """This layout with its tensors on ``device`` (cached)."""
+        if self.atom_scene.device == device:
+            return self
+        key = str(device)
+        if key not in self.moved:
+            layers = tuple(
+                GraphLayer(
+                    *(getattr(layer, name).to(device) for name in _LAYER_TENSORS),
+                    num_conj=layer.num_conj,
+                    num_out=layer.num_out,
+                )
+                for layer in self.layers
+            )
+            self.moved[key] = replace(
+                self,
+                atom_scene=self.atom_scene.to(device),
+                atom_pred=self.atom_pred.to(device),
+                atom_args=self.atom_args.to(device),
+                layers=layers,
+                moved={},
+            )
+        return self.moved[key]
 
 
 @dataclass(frozen=True)
@@ -105,6 +133,10 @@ class GroundedBatch:
     def layers(self) -> tuple[GraphLayer, ...]:
         return self.layout.layers
 
+    def to(self, device: torch.device | str) -> GroundedBatch:
+        """The same batch with its index tensors on ``device`` (moved once, then cached)."""
+        return GroundedBatch(self.program, self.objects, self.layout.on(torch.device(device)))
+
     def atom_names(self, scene: int | None = None) -> list[str]:
         """Ground perceived atoms in value-vector order (of one scene, or of all)."""
         scenes = range(self.num_scenes) if scene is None else [scene]
@@ -130,6 +162,18 @@ class GroundedBatch:
                 if name in given:
                     values[index] = float(given[name])
         return values
+
+
+def check_inputs(program: Program, batch: GroundedBatch, values: Tensor) -> GroundedBatch:
+    """Check that ``batch`` and ``values`` fit a reasoner of ``program``; return the batch on
+    the values' device."""
+    if batch.program is not program:
+        raise ValueError("the batch was grounded for another program than the reasoner's")
+    if values.dim() != 1 or values.numel() != batch.num_atoms:
+        raise ValueError(
+            f"expected a value vector of shape ({batch.num_atoms},), got {tuple(values.shape)}"
+        )
+    return batch.to(values.device)
 
 
 def _cat(parts: list[Tensor], dtype: torch.dtype) -> Tensor:

@@ -86,15 +86,16 @@ def explain(
         raise ValueError(f"top_k must be >= 0, got {top_k}")
     program = batch.program
     with torch.no_grad():
-        outputs, v = GraphReasoner(program, gamma).evaluate(batch, values)
+        outputs, v = GraphReasoner(program, gamma).forward_all(batch, values)
+        batch = batch.to(values.device)
         layer = batch.layers[-1]
-        literal = v[layer.src] * layer.sign.to(v.dtype) + layer.bias.to(v.dtype)
+        literal = v.index_select(0, layer.src) * layer.sign.to(v.dtype) + layer.bias.to(v.dtype)
         conj = scatter_prod(literal, layer.lit_conj, layer.num_conj)
         by_value = torch.argsort(conj, descending=True, stable=True)
         order = by_value[torch.argsort(layer.conj_out[by_value], stable=True)]
         grouped = layer.conj_out[order]
         first = torch.searchsorted(grouped, grouped, right=False)
-        rank = torch.arange(grouped.numel()) - first
+        rank = torch.arange(grouped.numel(), device=grouped.device) - first
         chosen = order[rank < top_k].tolist()
     layout = batch.layout
     last = len(program.strata)

@@ -2,7 +2,7 @@ r"""The graph-based differentiable reasoner: index and scatter operations over a
 
 Per layer of the graph (derived strata first, violations last)::
 
-    l      = v[src] * sign + bias                           # literal values
+    l      = v[src] * sign + bias                           # literal values (index_select)
     h_conj = scatter_prod(l, lit_conj)                      # product t-norm per grounding
     h_out  = scatter_softor_gamma(h_conj, conj_out)         # smooth or per atom / violation
     v      = cat([v, h_out])                                # derived atoms feed later layers
@@ -29,7 +29,7 @@ import torch
 from torch import Tensor, nn
 
 from neupro_gym.logic import Program
-from neupro_gym.reasoning.batch import GroundedBatch
+from neupro_gym.reasoning.batch import GroundedBatch, check_inputs
 from neupro_gym.reasoning.softor import resolve_gamma, scatter_prod, scatter_softor
 
 
@@ -45,19 +45,16 @@ class GraphReasoner(nn.Module):
         self.gamma = resolve_gamma(gamma)
 
     def forward(self, batch: GroundedBatch, values: Tensor) -> Tensor:
-        return self.evaluate(batch, values)[0]
+        return self.forward_all(batch, values)[0]
 
-    def evaluate(self, batch: GroundedBatch, values: Tensor) -> tuple[Tensor, Tensor]:
+    def forward_all(self, batch: GroundedBatch, values: Tensor) -> tuple[Tensor, Tensor]:
         """``(P[B, C], v)``: the violations and the whole value vector (perceived atoms, then
         every derived node), which explanations read."""
-        if values.dim() != 1 or values.numel() != batch.num_atoms:
-            raise ValueError(
-                f"expected a value vector of shape ({batch.num_atoms},), got {tuple(values.shape)}"
-            )
+        batch = check_inputs(self.program, batch, values)
         v = values
         layers = batch.layers
         for i, layer in enumerate(layers):
-            literal = v[layer.src] * layer.sign.to(v.dtype) + layer.bias.to(v.dtype)
+            literal = v.index_select(0, layer.src) * layer.sign.to(v.dtype) + layer.bias.to(v.dtype)
             conj = scatter_prod(literal, layer.lit_conj, layer.num_conj)
             out = scatter_softor(conj, layer.conj_out, layer.num_out, self.gamma)
             if i == len(layers) - 1:

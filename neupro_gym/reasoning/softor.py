@@ -90,7 +90,7 @@ def scatter_softor(x: Tensor, index: Tensor, size: int, gamma: float | None = No
     a = _evidence(x, g)
     top = torch.zeros(size, dtype=x.dtype, device=x.device)
     top = top.scatter_reduce(0, index, a.detach(), "amax", include_self=True)
-    terms = torch.exp(a - top[index]) * -torch.expm1(-a)
+    terms = torch.exp(a - top.index_select(0, index)) * -torch.expm1(-a)
     total = torch.zeros(size, dtype=x.dtype, device=x.device).index_add(0, index, terms)
     return _finish(top, total, g)
 

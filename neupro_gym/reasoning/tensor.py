@@ -4,7 +4,9 @@ The scene's atoms are one vector ``V`` of length ``G``: ``[false, true, perceive
 atoms, violation atoms]``. One index tensor ``I`` of shape ``(C, G, S, L)`` says, for clause
 ``c`` and head atom ``g``, which atom each literal ``l`` of substitution ``s`` reads (padding:
 literals read ``true``, substitutions read ``false``). Negated literals read from the second half
-of ``[V, 1 - V]``. Forward chaining runs ``T`` steps (one per stratum, plus one)::
+of ``[V, 1 - V]``. Forward chaining runs ``T`` steps, one per layer of the batch's graph (the
+derived strata that have atoms to compute, plus the violations: the fewest that reach the
+fixpoint)::
 
     R       = softor_S( prod_L( [V_t, 1 - V_t][I] ) )      # (B, C, G)
     V_{t+1} = softor( V_0, softor_C(R) )                   # (B, G)
@@ -37,7 +39,7 @@ from torch import Tensor, nn
 
 from neupro_gym.logic import Program
 from neupro_gym.logic.grounding import Grounding
-from neupro_gym.reasoning.batch import GroundedBatch
+from neupro_gym.reasoning.batch import GroundedBatch, check_inputs
 from neupro_gym.reasoning.softor import resolve_gamma, softor
 
 FALSE, TRUE, FIRST = 0, 1, 2  # atom 0 is false, atom 1 is true, then the scene's atoms
@@ -99,6 +101,23 @@ class _DenseScene:
         return out
 
 
+def _dimensions(program: Program, grounding: Grounding) -> tuple[int, int, int]:
+    """``(G, S, L)`` of one signature's index."""
+    size = FIRST + len(grounding.perceived) + len(program.violations)
+    size += sum(len(layer.outputs) for layer in grounding.layers[:-1])
+    depth, width = 1, 1
+    for layer in grounding.layers:
+        counts: dict[tuple[int, int], int] = {}
+        for clause, out in zip(layer.conj_clause, layer.conj_output, strict=True):
+            counts[clause, out] = counts.get((clause, out), 0) + 1
+        depth = max(depth, *counts.values()) if counts else depth
+        lits = [0] * len(layer.conj_output)
+        for conj in layer.lit_conj:
+            lits[conj] += 1
+        width = max(width, *lits) if lits else width
+    return size, depth, width
+
+
 class TensorReasoner(nn.Module):
     """Violation values ``P[B, C]`` by dense forward chaining over a padded index tensor.
 
@@ -109,7 +128,6 @@ class TensorReasoner(nn.Module):
         super().__init__()
         self.program = program
         self.gamma = resolve_gamma(gamma)
-        self.steps = len(program.strata) + 1
         self._scenes: dict[tuple[int, ...], _DenseScene] = {}
         self._batches: dict[tuple[tuple[int, ...], ...], tuple] = {}
 
@@ -120,18 +138,21 @@ class TensorReasoner(nn.Module):
         return dense
 
     def dense_shape(self, batch: GroundedBatch) -> tuple[int, int, int, int, int]:
-        """``(B, C, G, S, L)``: the shape of the values gathered at each step."""
-        scenes = [self._scene(g) for g in batch.layout.groundings]
+        """``(B, C, G, S, L)``: the shape of the values gathered at each step (computed from the
+        grounding, without building the index)."""
+        dims = [_dimensions(self.program, g) for g in batch.layout.groundings]
         return (
-            len(scenes),
+            len(dims),
             len(self.program.clauses),
-            max(s.num_atoms for s in scenes),
-            max(s.index.shape[2] for s in scenes),
-            max(s.index.shape[3] for s in scenes),
+            max((d[0] for d in dims), default=FIRST),
+            max((d[1] for d in dims), default=1),
+            max((d[2] for d in dims), default=1),
         )
 
-    def _plan(self, batch: GroundedBatch) -> tuple:
-        key = tuple(g.counts for g in batch.layout.groundings)
+    def _plan(self, batch: GroundedBatch, device: torch.device | None = None) -> tuple:
+        """``(shared, index, G, where perceived values go, where violations are)``, cached per
+        batch of signatures and device."""
+        key = (tuple(g.counts for g in batch.layout.groundings), str(device or "cpu"))
         plan = self._batches.get(key)
         if plan is not None:
             return plan
@@ -151,21 +172,20 @@ class TensorReasoner(nn.Module):
         target = starts[scene_of] + torch.arange(int(counts.sum())) - first[scene_of]
         violations = torch.tensor([s.violation_start for s in scenes]).unsqueeze(1)
         violations = violations + torch.arange(len(self.program.violations))
+        if device is not None:
+            index, target, violations = (t.to(device) for t in (index, target, violations))
         plan = self._batches[key] = (shared, index, atoms, target, violations)
         return plan
 
     def forward(self, batch: GroundedBatch, values: Tensor) -> Tensor:
-        if values.dim() != 1 or values.numel() != batch.num_atoms:
-            raise ValueError(
-                f"expected a value vector of shape ({batch.num_atoms},), got {tuple(values.shape)}"
-            )
-        shared, index, atoms, target, violations = self._plan(batch)
+        check_inputs(self.program, batch, values)
+        shared, index, atoms, target, violations = self._plan(batch, values.device)
         num_scenes = batch.num_scenes
         start = torch.zeros(num_scenes * atoms, dtype=values.dtype, device=values.device)
         start = start.index_add(0, target, values).view(num_scenes, atoms)
         start = start + torch.nn.functional.one_hot(torch.tensor(TRUE), atoms).to(values.dtype)
         v = start
-        for _ in range(self.steps):
+        for _ in range(len(batch.layers)):
             both = torch.cat([v, 1 - v], dim=1)
             if shared:
                 gathered = both.index_select(1, index.reshape(-1)).view(num_scenes, *index.shape)
