@@ -367,6 +367,12 @@ def _ms(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}" if value < 100 else f"{value:.0f}"
 
 
+def _mib(value: float | None) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.3f}" if value < 1 else f"{value:.1f}" if value < 100 else f"{value:.0f}"
+
+
 def table(rows: list[Figures]) -> str:
     header = (
         "| rules | objects | groundings | edges | dense (B,C,G,S,L), fill | train ms graph / dense "
@@ -380,8 +386,8 @@ def table(rows: list[Figures]) -> str:
             if r.objects[0] != r.objects[1]
             else (str(r.objects[0]))
         )
-        graph_mem = "-" if r.graph_peak_mib is None else f"{r.graph_peak_mib:.1f}"
-        dense_mem = "-" if r.dense_peak_mib is None else f"{r.dense_peak_mib:.0f}"
+        graph_mem = _mib(r.graph_peak_mib)
+        dense_mem = _mib(r.dense_peak_mib)
         lines.append(
             f"| {r.rules} | {objects} | {r.conjunctions} | {r.edges} | "
             f"{'x'.join(map(str, r.dense_shape))}, {r.dense_fill:.1e} | "
@@ -458,26 +464,33 @@ def main(argv: list[str] | None = None) -> int:
             f"- {key.rsplit('_', 1)[0]}: {f['intercept']:.2f} {unit} + "
             f"{f['slope'] * 1e6:.1f} {unit} per million edges, R^2 = {f['r_squared']:.3f}"
         )
-    shares = [r.dense_train_kernel_share for r in rows if r.dense_train_kernel_share is not None]
-    if shares:
+    if main_row.dense_train_kernel_share is not None:
         print(
-            f"\nDense training steps spent {100 * min(shares):.0f}% to {100 * max(shares):.0f}% "
-            "of their CPU time in the kernel (mapping and zero-filling fresh pages for large "
+            f"\nAt 102 rules, {100 * main_row.dense_train_kernel_share:.0f}% of the dense training "
+            "step's CPU time is kernel time (mapping and zero-filling fresh pages for its large "
             "tensors)."
         )
     skipped = [r for r in sweep if r.skipped]
+    if skipped:
+        print("\nDense baseline skipped:")
     for r in skipped:
         print(f"- {r.rules} rules, {r.objects[0]} objects: {r.skipped}")
-    targets = {
-        "train_speedup": (main_row.dense_train_ms or 0) / main_row.graph_train_ms,
-        "memory_reduction": (main_row.dense_peak_mib or 0) / (main_row.graph_peak_mib or 1),
-        "infer_speedup": (main_row.dense_infer_ms or 0) / main_row.graph_infer_ms,
-    }
     goals = {"train_speedup": 10.0, "memory_reduction": 15.0, "infer_speedup": 2.0}
+    targets: dict[str, float | None] = dict.fromkeys(goals)
+    if not main_row.skipped:
+        targets = {
+            "train_speedup": main_row.dense_train_ms / main_row.graph_train_ms,
+            "memory_reduction": main_row.dense_peak_mib / main_row.graph_peak_mib,
+            "infer_speedup": main_row.dense_infer_ms / main_row.graph_infer_ms,
+        }
     print("\nTargets at 102 rules:")
     for key, goal in goals.items():
-        verdict = "met" if targets[key] >= goal else "NOT met"
-        print(f"- {key.replace('_', ' ')}: {targets[key]:.1f}x (target {goal:.0f}x): {verdict}")
+        measured = targets[key]
+        if measured is None:
+            print(f"- {key.replace('_', ' ')}: not measured ({main_row.skipped})")
+        else:
+            verdict = "met" if measured >= goal else "NOT met"
+            print(f"- {key.replace('_', ' ')}: {measured:.1f}x (target {goal:.0f}x): {verdict}")
     if args.json:
         report = {
             "machine": {

@@ -43,7 +43,11 @@ def test_errors_and_warnings_are_located(tmp_path, capsys):
 
 def test_unreadable_file_fails(tmp_path, capsys):
     assert main(["lint", str(tmp_path / "missing.pl")]) == 1
-    assert "missing.pl: error: cannot read" in capsys.readouterr().out
+    assert "missing.pl: error: cannot read: No such file or directory" in capsys.readouterr().out
+    latin = tmp_path / "latin.pl"
+    latin.write_bytes(b":- classes([knife]).\n% caf\xe9\n")
+    assert main(["lint", str(latin)]) == 1
+    assert capsys.readouterr().out == f"{latin}:2:6: the file is not UTF-8 text\n"
 
 
 def test_installed_command():

@@ -13,14 +13,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from neupro_gym.logic import check_text
+    from neupro_gym.logic import ProgramError, check_text
+    from neupro_gym.logic.checks import read_source
 
     failed = False
     for path in args.files:
         try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as error:
-            print(f"{path}: error: cannot read: {error}")
+            text = read_source(path)
+        except OSError as error:
+            print(f"{path}: error: cannot read: {error.strerror or error}")
+            failed = True
+            continue
+        except ProgramError as error:
+            print(error)
             failed = True
             continue
         program, diagnostics = check_text(text, str(path))

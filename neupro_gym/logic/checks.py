@@ -447,7 +447,19 @@ a perceived predicate, background knowledge nor a derived predicate)
     return program
 
 
+def read_source(path: str | Path) -> str:
+    """The text of a rule file; text that is not UTF-8 is a :class:`ProgramError` at the first
+    bad byte."""
+    data = Path(path).read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        before = data[: error.start].decode("utf-8")
+        line = before.count("\n") + 1
+        column = len(before) - (before.rfind("\n") + 1) + 1
+        raise ProgramError(str(path), line, column, "the file is not UTF-8 text") from None
+
+
 def load_program(path: str | Path) -> Program:
     """Read and check the rule program at ``path`` (errors name the file)."""
-    path = Path(path)
-    return parse_program(path.read_text(encoding="utf-8"), str(path))
+    return parse_program(read_source(path), str(path))
