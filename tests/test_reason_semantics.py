@@ -9,6 +9,7 @@ softor over all substitutions, in closed form).
 
 from __future__ import annotations
 
+import decimal
 import itertools
 import random
 
@@ -152,10 +153,14 @@ def _substitutions(spec, body, head_vars, scene):
 
 
 def _closed_softor(xs, gamma):
+    """``1 - (1 + sum((1 - x)^(-1/gamma) - 1))^(-gamma)``, in 60-digit decimals (no overflow)."""
     if any(x >= 1.0 for x in xs):
         return 1.0
-    total = sum((1.0 - x) ** (-1.0 / gamma) - 1.0 for x in xs)
-    return 1.0 - (1.0 + total) ** (-gamma)
+    with decimal.localcontext() as context:
+        context.prec = 60
+        g = decimal.Decimal(gamma)
+        total = sum((1 - decimal.Decimal(x)) ** (-1 / g) - 1 for x in xs)
+        return float(1 - (1 + total) ** -g)
 
 
 def reference(spec, scene, atoms, gamma=None):
