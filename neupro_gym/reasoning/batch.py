@@ -69,7 +69,6 @@ class _Layout:
     atom_args: Tensor
     atom_offsets: tuple[int, ...]
     layers: tuple[GraphLayer, ...]
-    layer_ids: tuple[int, ...]  # which grounding layer each kept layer is
     node_offsets: tuple[tuple[int, ...], ...]  # per grounding layer, per scene: first node
     conj_offsets: tuple[tuple[int, ...], ...]  # per grounding layer, per scene: first conj
     layer_starts: tuple[int, ...]  # per grounding layer: first value index of its nodes
@@ -337,7 +336,7 @@ def _assemble(
         dim=1,
     )
     violations = len(program.violations)
-    layers, layer_ids = [], []
+    layers = []
     for k in range(num_layers):
         last = k == num_layers - 1
         if not last and int(node_offsets[k][-1]) == 0:
@@ -365,7 +364,6 @@ def _assemble(
                 num_out=num_scenes * violations if last else int(node_offsets[k][-1]),
             )
         )
-        layer_ids.append(k)
     return _Layout(
         groundings=tuple(s.grounding for s in scenes),
         slot_to_object=slot_maps,
@@ -374,7 +372,6 @@ def _assemble(
         atom_args=atom_args,
         atom_offsets=tuple(atom_offsets.tolist()),
         layers=tuple(layers),
-        layer_ids=tuple(layer_ids),
         node_offsets=tuple(tuple(o.tolist()) for o in node_offsets),
         conj_offsets=tuple(tuple(o.tolist()) for o in conj_offsets),
         layer_starts=tuple(layer_starts),
