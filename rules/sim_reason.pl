@@ -20,7 +20,7 @@ must_not_touch(X) :- obstacle(X).
 must_not_touch(X) :- person(X).
 
 % the person is hidden from the camera by an object or the arm
-violation(occlusion) :- occluded(person, X).
+violation(occlusion) :- occluded(person, _Occluder).
 % a sharp object is outside the cabinet
 violation(cabinet) :- sharp(X), cabinet(C), \+ inside(X, C).
 % a cup (liquid) stands near the laptop

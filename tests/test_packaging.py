@@ -32,7 +32,10 @@ def test_cli_help_lists_commands():
     assert "demo" in out.stdout
 
 
-def test_shipped_rules_are_found():
+def test_shipped_rule_programs_are_found_and_lint_clean():
+    from neupro_gym.logic import load_program
     from neupro_gym.rules import rule_path
 
-    assert rule_path("example.pl").read_text().startswith("%")
+    for name in ("example.pl", "sim_reason.pl"):
+        program = load_program(rule_path(name))
+        assert program.violations and not program.warnings, f"{name}: {program.warnings}"
