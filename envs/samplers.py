@@ -126,7 +126,7 @@ class _Builder:
     def hover_somewhere(self) -> None:
         """Empty gripper at a random spot high over the table."""
         x, y = self.rng.uniform(-0.22, 0.05), self.rng.uniform(-0.2, 0.2)
-        self.hover((x, y, self.env.table_top + self.rng.uniform(0.3, 0.4)))
+        self.hover((x, y, self.env.table_top + self.rng.uniform(0.2, 0.3)))
 
     def free_spot(self, name: str, x_range=X_RANGE, y_range=Y_RANGE) -> np.ndarray:
         """A random table spot for ``name`` clear of everything placed (robosuite's sampler)."""
