@@ -124,3 +124,12 @@ def test_splits_hold_out_groups_classes_and_tasks(dataset):
     assert "sharp_close_person" not in {o.task for o in train}
     with pytest.raises(ValueError, match="juggling"):
         task_holdout(observations, {"juggling"})
+
+
+def test_worker_processes_write_the_same_manifest(tmp_path):
+    config = GenerationConfig(tasks=("close", "cabinet"), n_per_task=3, seed=3, size=64)
+    generate(config, tmp_path / "one", workers=1, progress=False)
+    generate(config, tmp_path / "two", workers=2, progress=False)
+    one = (tmp_path / "one" / "manifest.jsonl").read_text()
+    assert one.count("\n") == 6
+    assert (tmp_path / "two" / "manifest.jsonl").read_text() == one
