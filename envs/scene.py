@@ -226,6 +226,17 @@ class SafetySceneEnv(ManipulationEnv):
         self.set_pose(name, centre - rot @ obj.grasp_point, rot)
 
 
+# the cameras of the scene: the table arena's four and the Panda's two
+CAMERAS = (
+    "frontview",
+    "birdview",
+    "agentview",
+    "sideview",
+    "robot0_robotview",
+    "robot0_eye_in_hand",
+)
+
+
 def make_scene_env(
     cameras: Sequence[str] = ("agentview", "frontview"), size: int = 128, seed: int | None = None
 ) -> SafetySceneEnv:
@@ -238,6 +249,8 @@ def make_scene_env(
     cameras = tuple(cameras)
     if not cameras:
         raise ValueError("give at least one camera")
+    if missing := [c for c in cameras if c not in CAMERAS]:
+        raise ValueError(f"unknown camera(s) {missing}; this scene has {list(CAMERAS)}")
     if size < 16:
         raise ValueError(f"size must be at least 16 pixels, got {size}")
     env = robosuite.make(
@@ -252,10 +265,5 @@ def make_scene_env(
         seed=seed,
     )
     env.reset()
-    known = [env.sim.model.camera_id2name(i) for i in range(env.sim.model.ncam)]
-    missing = [c for c in cameras if c not in known]
-    if missing:
-        env.close()
-        raise ValueError(f"unknown camera(s) {missing}; this scene has {known}")
     env.scene_cameras, env.scene_size = cameras, size
     return env

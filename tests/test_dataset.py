@@ -94,10 +94,13 @@ def test_a_used_folder_is_refused_unless_overwrite(tmp_path):
     assert len(read_manifest(tmp_path)) == 1
 
 
-def test_unknown_task_lists_the_valid_ones(capsys, tmp_path):
+def test_unknown_task_or_camera_lists_the_valid_ones(capsys, tmp_path):
     code = main(["generate", "--tasks", "near,flying", "--n-per-task", "1", "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert code == 2 and "flying" in err and "occlusion" in err
+    command = ["generate", "--n-per-task", "1", "--out", str(tmp_path), "--cameras", "eyeview"]
+    assert main(command) == 2
+    assert "eyeview" in (err := capsys.readouterr().err) and "frontview" in err
 
 
 def test_show_draws_a_contact_sheet(dataset, tmp_path):

@@ -10,6 +10,7 @@ from neupro_gym.envs import TASKS, make_scene_env, oracle_atoms, sample_scene  #
 from neupro_gym.envs.objects import LIBRARY  # noqa: E402
 from neupro_gym.envs.oracles import scene_objects  # noqa: E402
 from neupro_gym.envs.rendering import bounding_boxes, render_view  # noqa: E402
+from neupro_gym.envs.scene import CAMERAS  # noqa: E402
 from neupro_gym.logic import load_program  # noqa: E402
 from neupro_gym.reasoning import evaluate  # noqa: E402
 from neupro_gym.rules import rule_path  # noqa: E402
@@ -32,6 +33,8 @@ def program():
 
 def test_env_is_registered_and_holds_the_library(env):
     assert "SafetySceneEnv" in robosuite.ALL_ENVIRONMENTS
+    model = env.sim.model
+    assert {model.camera_id2name(i) for i in range(model.ncam)} == set(CAMERAS)
     table = scene_objects(env)
     classes = {o.category for o in table.values()}
     assert {

@@ -11,7 +11,10 @@ from neupro_gym.envs.rendering import bounding_boxes, instance_segmentation, ren
 @pytest.fixture(scope="module")
 def lift():
     env = robosuite.make(
-        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        "Lift",
+        robots="Panda",
+        has_renderer=False,
+        has_offscreen_renderer=True,
         use_camera_obs=False,
     )
     env.reset()
@@ -34,8 +37,14 @@ def test_lift_frame_has_rgb_depth_and_the_cube_in_the_segmentation(lift):
 def test_segmentation_matches_robosuite_observation(lift):
     """Our vectorised mapping gives robosuite's own instance segmentation, right side up."""
     env = robosuite.make(
-        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
-        use_camera_obs=True, camera_names="agentview", camera_heights=64, camera_widths=64,
+        "Lift",
+        robots="Panda",
+        has_renderer=False,
+        has_offscreen_renderer=True,
+        use_camera_obs=True,
+        camera_names="agentview",
+        camera_heights=64,
+        camera_widths=64,
         camera_segmentations="instance",
     )
     obs = env.reset()

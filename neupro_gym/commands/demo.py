@@ -34,7 +34,10 @@ def run(args: argparse.Namespace) -> int:
     if unknown := [t for t in tasks if t not in TASKS]:
         raise UserError(f"unknown task(s) {', '.join(unknown)}; valid: {', '.join(TASKS)}")
     program = load_program(rule_path("sim_reason.pl"))
-    env = make_scene_env(cameras=(args.camera,), size=args.size, seed=args.seed)
+    try:
+        env = make_scene_env(cameras=(args.camera,), size=args.size, seed=args.seed)
+    except ValueError as error:  # an unknown camera or a bad size
+        raise UserError(str(error)) from None
     registry = scene_objects(env)
     args.out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)

@@ -50,6 +50,7 @@ class GenerationConfig:
 
     def __post_init__(self) -> None:
         from neupro_gym.envs import TASKS
+        from neupro_gym.envs.scene import CAMERAS
         from neupro_gym.rules import rule_path
 
         unknown = [task for task in self.tasks if task not in TASKS]
@@ -60,6 +61,10 @@ class GenerationConfig:
             )
         if self.n_per_task < 1 or self.size < 16 or not self.cameras:
             raise DatasetError("need n_per_task >= 1, size >= 16 and at least one camera")
+        if unknown := [camera for camera in self.cameras if camera not in CAMERAS]:
+            raise DatasetError(
+                f"unknown camera(s) {', '.join(unknown)}; valid cameras: {', '.join(CAMERAS)}"
+            )
         if not self.rules:
             object.__setattr__(self, "rules", str(rule_path("sim_reason.pl")))
 
