@@ -2,7 +2,7 @@
 VENV ?= .venv
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test lint
+.PHONY: setup demo lint test
 
 setup:
 	@VENV=$(VENV) scripts/setup.sh
@@ -10,10 +10,9 @@ setup:
 demo: setup
 	$(VENV)/bin/neupro-gym demo --out demo
 
-test: setup
-	$(VENV)/bin/python -m ruff check .
-	$(VENV)/bin/python -m pytest
-
 lint: setup
 	$(VENV)/bin/python -m ruff check .
 	$(VENV)/bin/python -m ruff format --check .
+
+test: lint
+	$(VENV)/bin/python -m pytest
