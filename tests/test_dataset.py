@@ -83,6 +83,10 @@ def test_same_seed_same_manifest_and_resume_after_interruption(dataset, tmp_path
     assert summary.generated == 6 - torn.count("\n")
     assert (tmp_path / "b" / "manifest.jsonl").read_text() == full
 
+    other = GenerationConfig(tasks=("near", "pointing"), n_per_task=3, seed=8, size=96)
+    with pytest.raises(DatasetError, match="another config"):
+        generate(other, tmp_path / "b", resume=True, progress=False)
+
 
 def test_a_used_folder_is_refused_unless_overwrite(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")

@@ -14,8 +14,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -215,13 +216,13 @@ def generate(
     folder = Path(folder)
     done = _prepare_folder(config, folder, overwrite=overwrite, resume=resume)
     jobs = config.jobs()[done:]
-    with open(folder / MANIFEST, "a", encoding="utf-8") as manifest:
-        for lines, cameras in _execute(config, folder, jobs, workers):
-            if cameras is not None:
-                _write_config(folder, config, cameras)
-            for line in tqdm(
-                lines, total=len(jobs), desc="generate", unit="obs", disable=not progress
-            ):
+    with _runner(config, folder, workers) as (run, cameras):
+        _write_config(folder, config, cameras)
+        with open(folder / MANIFEST, "a", encoding="utf-8") as manifest:
+            bar = tqdm(
+                run(jobs), total=len(jobs), desc="generate", unit="obs", disable=not progress
+            )
+            for line in bar:
                 manifest.write(line + "\n")
                 manifest.flush()
     observations = read_manifest(folder)
@@ -234,14 +235,18 @@ def generate(
     return Summary(folder, len(observations), len(jobs), counts)
 
 
-def _execute(
-    config: GenerationConfig, folder: Path, jobs: list, workers: int
-) -> Iterator[tuple[Iterator[str], dict | None]]:
-    """Yield once: (manifest lines in job order, camera parameters)."""
+@contextmanager
+def _runner(
+    config: GenerationConfig, folder: Path, workers: int
+) -> Iterator[tuple[Callable[[list], Iterator[str]], dict]]:
+    """A function from jobs to their manifest lines (in job order), run in this process or in
+    ``workers`` processes, and the camera parameters of the scene."""
     if workers <= 1:
         writer = SceneWriter(config, folder)
-        yield map(writer, jobs), writer.camera_parameters()
-        writer.env.close()
+        try:
+            yield (lambda jobs: map(writer, jobs)), writer.camera_parameters()
+        finally:
+            writer.env.close()
         return
     with ProcessPoolExecutor(
         max_workers=workers,
@@ -250,7 +255,7 @@ def _execute(
         initargs=(config, folder),
     ) as pool:
         cameras = pool.submit(_camera_parameters).result()
-        yield pool.map(_run_job, jobs, chunksize=4), cameras
+        yield (lambda jobs: pool.map(_run_job, jobs, chunksize=4)), cameras
 
 
 def _prepare_folder(
