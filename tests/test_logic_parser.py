@@ -69,10 +69,7 @@ def test_example_program():
 
 @pytest.mark.parametrize("name", ["example.pl", "sim_reason.pl"])
 def test_round_trip_of_shipped_programs(name):
-    try:
-        program = load_program(rule_path(name))
-    except FileNotFoundError:
-        pytest.skip(f"{name} is not shipped yet")
+    program = load_program(rule_path(name))
     again = parse_program(program.to_prolog())
     assert structure(again) == structure(program)
     assert again.to_prolog() == program.to_prolog()
