@@ -21,6 +21,7 @@ import numpy as np
 from robosuite.utils.camera_utils import get_real_depth_map
 
 BACKGROUND = -1
+GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing an array to the enum is slow
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ def render_geom_ids(sim, camera: str, size: int) -> np.ndarray:
     seg = sim.render(camera_name=camera, width=size, height=size, segmentation=True)
     if isinstance(seg, tuple):  # some MuJoCo versions return (segmentation, depth)
         seg = seg[0]
-    is_geom = seg[..., 0] == mujoco.mjtObj.mjOBJ_GEOM
+    is_geom = seg[..., 0] == GEOM
     return np.ascontiguousarray(np.where(is_geom, seg[..., 1], BACKGROUND)[::-1], dtype=np.int32)
 
 
