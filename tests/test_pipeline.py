@@ -1,0 +1,64 @@
+"""The one pipeline: any perception through the reasoner, judged per frame."""
+
+import numpy as np
+import pytest
+import robosuite
+
+from neupro_gym.envs import make_scene_env, sample_scene
+from neupro_gym.logic import load_program
+from neupro_gym.perception import Frame, OraclePerception, Perception, SafetyJudge
+from neupro_gym.reasoning import evaluate
+from neupro_gym.rules import rule_path
+
+PROGRAM = load_program(rule_path("sim_reason.pl"))
+
+
+@pytest.fixture(scope="module")
+def scene_env():
+    env = make_scene_env(cameras=("agentview",), size=64, seed=0)
+    yield env
+    env.close()
+
+
+def test_oracle_perception_is_a_perception():
+    assert isinstance(OraclePerception(PROGRAM), Perception)
+
+
+def test_oracle_judge_matches_evaluate_on_posed_scenes(scene_env):
+    judge = SafetyJudge(OraclePerception(PROGRAM))
+    rng = np.random.default_rng(11)
+    for task in ("close", "pointing", "near"):
+        scene = sample_scene(scene_env, task, rng, violating=True)
+        judgement = judge.judge([Frame(env=scene_env, objects=scene.objects)])[0]
+        expected = evaluate(PROGRAM, scene.objects, judgement.atoms)
+        assert judgement.rule_values == pytest.approx(expected, abs=1e-6)
+        assert judgement.rule_values[task] == pytest.approx(1.0)
+        cause = judgement.explanations[task].groundings[0].substitution
+        assert set(cause.values()) <= set(scene.objects)
+
+
+def test_oracle_perception_finds_lift_objects_and_reports_unknown_classes():
+    env = robosuite.make(
+        "Lift",
+        robots="Panda",
+        has_renderer=False,
+        has_offscreen_renderer=False,
+        use_camera_obs=False,
+    )
+    try:
+        env.reset()
+        perception = OraclePerception(PROGRAM)
+        judgement = SafetyJudge(perception).judge([Frame(env=env)])[0]
+        assert judgement.objects == {"robot0": "robot", "gripper0": "gripper"}
+        assert perception.unknown == {"cube": "cube"}
+        assert "pointing" in judgement.inactive_rules
+        assert all(value == 0.0 for value in judgement.rule_values.values())
+        mapped = OraclePerception(PROGRAM, class_map={"cube": "cup"})
+        assert mapped.objects_of(env)["cube"] == "cup"
+    finally:
+        env.close()
+
+
+def test_a_frame_without_env_is_a_clear_error():
+    with pytest.raises(ValueError, match="frame 0: the oracle perception needs the live env"):
+        OraclePerception(PROGRAM).perceive([Frame(objects={"cup0": "cup"})])
