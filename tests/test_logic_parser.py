@@ -273,3 +273,125 @@ def test_docstring_examples(module):
     name = "neupro_gym.logic" if module == "__init__" else f"neupro_gym.logic.{module}"
     result = doctest.testmod(importlib.import_module(name))
     assert result.failed == 0 and result.attempted > 0
+
+
+# structured fuzzing: programs drawn from the grammar itself
+
+FUZZ_CLASSES = ["gripper", "knife", "person", "cup"]
+FUZZ_PERCEIVED = {"holding": 2, "near": 2, "wet": 1, "alarm": 0}
+FUZZ_BACKGROUND = {"sharp": 1, "heavier": 2}
+
+
+@st.composite
+def grammar_programs(draw) -> tuple[str, set[tuple[str, str]]]:
+    """Prolog text of a program over classes, perceived predicates, background facts, derived
+    predicates that call each other and themselves (with and without ``\\+``) and class constants,
+    plus the call graph among its derived predicates."""
+    classes = draw(st.lists(st.sampled_from(FUZZ_CLASSES), min_size=1, max_size=4, unique=True))
+    names = draw(st.lists(st.sampled_from(list(FUZZ_PERCEIVED)), max_size=4, unique=True))
+    perceived = {name: FUZZ_PERCEIVED[name] for name in names}
+    derived = {f"d{i}": draw(st.integers(0, 2)) for i in range(draw(st.integers(0, 3)))}
+    declared = ", ".join(f"{name}/{arity}" for name, arity in perceived.items())
+    lines = [f":- classes([{', '.join(classes)}]).", f":- perceived([{declared}])."]
+    if draw(st.sampled_from([False] * 9 + [True])):  # a repeated declaration
+        lines.append(f":- perceived([{declared}]).")
+    constants = [*classes, "sword"] if draw(st.sampled_from([False] * 4 + [True])) else classes
+    background = {}
+    for name, arity in FUZZ_BACKGROUND.items():
+        for _ in range(draw(st.integers(0, 2))):
+            background[name] = arity
+            args = [draw(st.sampled_from(constants)) for _ in range(arity)]
+            lines.append(f"{name}({', '.join(args)}).")
+    usable = {**{c: 1 for c in classes}, **perceived, **background, **derived}
+    calls: set[tuple[str, str]] = set()
+
+    def term(variables: list[str]) -> str:
+        if draw(st.sampled_from([False] * 4 + [True])):
+            return draw(st.sampled_from(constants))
+        return draw(st.sampled_from([*variables, "_"] if draw(st.booleans()) else variables))
+
+    def body(head: str | None, head_vars: list[str]) -> str:
+        variables = ["X", "Y", "Z"][: draw(st.integers(1, 3))]
+        goals = [f"{draw(st.sampled_from(classes))}({v})" for v in sorted(set(head_vars))]
+        for _ in range(draw(st.integers(1, 4))):
+            name = draw(st.sampled_from(sorted(usable)))
+            if head is not None and name in derived:
+                calls.add((head, name))
+            args = [term(variables) for _ in range(usable[name])]
+            atom = f"{name}({', '.join(args)})" if args else name
+            goals.append(f"\\+ {atom}" if draw(st.sampled_from([False] * 3 + [True])) else atom)
+        return ", ".join(draw(st.permutations(goals)))
+
+    for name, arity in derived.items():
+        for _ in range(draw(st.integers(1, 2))):
+            head_vars = [draw(st.sampled_from(["X", "Y"])) for _ in range(arity)]
+            head = f"{name}({', '.join(head_vars)})" if head_vars else name
+            lines.append(f"{head} :- {body(name, head_vars)}.")
+    for i in range(draw(st.integers(0, 3))):
+        lines.append(f"violation(v{i}) :- {body(None, [])}.")
+    return "\n".join(lines) + "\n", calls
+
+
+def _has_cycle(calls: set[tuple[str, str]]) -> bool:
+    edges: dict[str, set[str]] = {}
+    for caller, callee in calls:
+        edges.setdefault(caller, set()).add(callee)
+
+    def reaches(start: str, goal: str, seen: set[str]) -> bool:
+        for nxt in edges.get(start, ()):
+            if nxt == goal or (nxt not in seen and reaches(nxt, goal, seen | {nxt})):
+                return True
+        return False
+
+    return any(reaches(name, name, {name}) for name in edges)
+
+
+@settings(max_examples=400, suppress_health_check=[HealthCheck.too_slow])
+@given(grammar_programs())
+def test_fuzz_programs_from_the_grammar(drawn):
+    text, calls = drawn
+    lines = text.splitlines()
+    try:
+        program = parse_program(text, "fuzz.pl")
+    except ProgramError as error:
+        for diagnostic in error.errors:
+            assert 1 <= diagnostic.line <= len(lines)
+            assert 1 <= diagnostic.column <= len(lines[diagnostic.line - 1]) + 1
+            assert str(diagnostic).startswith(f"fuzz.pl:{diagnostic.line}:{diagnostic.column}: ")
+        if any("recursion" in d.message for d in error.errors):
+            assert _has_cycle(calls)
+        return
+    assert not _has_cycle(calls), "a recursive program was accepted"
+    assert isinstance(program, Program)
+    again = parse_program(program.to_prolog())
+    assert structure(again) == structure(program)
+    assert again.to_prolog() == program.to_prolog()
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "p(X) :- knife(X), \\+ p(X).",
+        "p(X) :- knife(X), p(X).",
+        "p :- p.",
+        "p(X) :- knife(X), q(X).\nq(X) :- knife(X), \\+ p(X).",
+    ],
+)
+def test_recursion_is_a_located_error(text):
+    with pytest.raises(ProgramError, match=r"recursion is not supported: p/\d -> ") as info:
+        parse_program(HEADER + text + "\nviolation(v) :- knife(X), p(X).", "r.pl")
+    assert info.value.filename == "r.pl" and info.value.line >= 3
+
+
+def test_repeated_declarations_and_empty_programs():
+    text = HEADER + ":- perceived([wet/1]).\nviolation(v) :- knife(X), wet(X).\n"
+    with pytest.raises(ProgramError) as info:
+        parse_program(text, "r.pl")
+    assert (info.value.line, info.value.column) == (3, 1)
+    assert "a second :- perceived directive (the first is at line 2)" in info.value.message
+    for empty in ["", HEADER, HEADER + "p(X) :- knife(X)."]:
+        program = parse_program(empty, "e.pl")
+        assert program.violations == ()
+        assert [str(w) for w in program.warnings[:1]] == [
+            "e.pl:1:1: warning: no violation rule: the program defines no cost channel"
+        ]

@@ -2,9 +2,10 @@ r"""Program checks: turn parsed clauses into a :class:`Program`, or say what is 
 
 Errors: syntax errors, unknown directives, unknown predicates, arity mismatches, undeclared class
 constants, unsafe variables (Datalog safety: every variable occurs in a positive body literal),
-recursion, and clauses SWI-Prolog refuses to load (redefining one of its built-in predicates).
+recursion (direct or indirect, through ``\+`` or not), a second ``classes`` or ``perceived``
+directive, and clauses SWI-Prolog refuses to load (redefining one of its built-in predicates).
 Warnings: singleton variables, ``_X`` variables used twice, discontiguous clauses, a violation
-without a body.
+without a body, a program without any violation rule.
 
 >>> program, diagnostics = check_text(":- classes([knife]).\np(X) :- knife(Y).", "a.pl")
 >>> program is None
@@ -33,6 +34,7 @@ from neupro_gym.logic.program import Program
 from neupro_gym.logic.syntax import Clause, Literal
 
 VIOLATION = "violation"
+NO_VIOLATION = "no violation rule: the program defines no cost channel"
 
 # System predicates SWI-Prolog refuses to redefine ("No permission to modify static procedure").
 _BUILTIN_NAMES = r"""
@@ -74,6 +76,7 @@ class _Checker:
     classes: list[str] = field(default_factory=list)
     perceived: dict[str, int] = field(default_factory=dict)
     derived: dict[str, _Definition] = field(default_factory=dict)
+    declared: dict[str, int] = field(default_factory=dict)  # directive name -> first line
     fresh: int = 0
 
     def error(self, line: int, column: int, message: str) -> None:
@@ -85,6 +88,16 @@ class _Checker:
     # vocabulary -----------------------------------------------------------------------------
 
     def directive(self, item: RawDirective) -> None:
+        first = self.declared.get(item.name)
+        if item.name in ("classes", "perceived") and first is not None:
+            self.error(
+                item.line,
+                item.column,
+                f"a second :- {item.name} directive (the first is at line {first}): declare "
+                f"every {'class' if item.name == 'classes' else 'perceived predicate'} in one list",
+            )
+            return
+        self.declared[item.name] = item.line
         if item.name == "classes":
             for name, arity, line, column in item.items:
                 if arity is not None:
@@ -354,24 +367,28 @@ class _Checker:
         level: dict[str, int] = {}
         state: dict[str, int] = {}  # 1 = on the stack, 2 = done
 
-        def visit(name: str, path: list[str]) -> int:
+        stack: list[str] = []  # the predicates being visited, outermost first
+
+        def visit(name: str) -> int:
             if state.get(name) == 2:
                 return level[name]
             state[name] = 1
+            stack.append(name)
             depth = 0
             for lit in uses[name]:
-                if state.get(lit.predicate) == 1:
-                    cycle = [*path[path.index(lit.predicate) :], name, lit.predicate]
+                if state.get(lit.predicate) == 1:  # a cycle, possibly of length one
+                    cycle = [*stack[stack.index(lit.predicate) :], lit.predicate]
                     cycle_text = " -> ".join(f"{p}/{self.derived[p].arity}" for p in cycle)
                     self.error(lit.line, lit.column, f"recursion is not supported: {cycle_text}")
                     continue
-                depth = max(depth, visit(lit.predicate, [*path, name]) + 1)
+                depth = max(depth, visit(lit.predicate) + 1)
+            stack.pop()
             state[name] = 2
             level[name] = depth
             return depth
 
         for name in self.derived:
-            visit(name, [])
+            visit(name)
         return level
 
     def contiguity(self, clauses: list[RawClause]) -> None:
@@ -399,14 +416,16 @@ class _Checker:
         self.contiguity(raw_clauses)
         checked = [clause for clause in clauses if clause is not None]
         level = self.recursion(checked)
+        violations = tuple(dict.fromkeys(c.violation for c in checked if c.violation))
         self.diagnostics.sort(key=lambda d: (d.line, d.column))
         if any(d.severity == "error" for d in self.diagnostics):
             return None
+        if not violations:
+            self.diagnostics.insert(0, Diagnostic(self.filename, 1, 1, NO_VIOLATION, "warning"))
         depth = max(level.values(), default=-1) + 1
         strata = tuple(
             tuple(name for name in self.derived if level[name] == k) for k in range(depth)
         )
-        violations = tuple(dict.fromkeys(c.violation for c in checked if c.violation))
         return Program(
             classes=tuple(self.classes),
             perceived=dict(self.perceived),
