@@ -59,6 +59,22 @@ def render_geom_ids(sim, camera: str, size: int) -> np.ndarray:
     return np.ascontiguousarray(np.where(is_geom, seg[..., 1], BACKGROUND)[::-1], dtype=np.int32)
 
 
+def render_depth_ids(sim, camera: str, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """One segmentation pass with depth (no RGB, about a quarter of an RGB pass): the (H, W)
+    float32 depth in metres and the (H, W) int32 geom ids, top row first."""
+    _make_current(sim)
+    seg, depth = sim.render(
+        camera_name=camera, width=size, height=size, depth=True, segmentation=True
+    )
+    is_geom = seg[..., 0] == GEOM
+    geom_ids = np.where(is_geom, seg[..., 1], BACKGROUND)[::-1]
+    metres = get_real_depth_map(sim, depth)[::-1]
+    return (
+        np.ascontiguousarray(metres, dtype=np.float32),
+        np.ascontiguousarray(geom_ids, dtype=np.int32),
+    )
+
+
 def _make_current(sim) -> None:
     """Make the env's own GL context current: robosuite does not, so after another env in the
     process is closed or garbage-collected its frames would come back as garbage."""

@@ -62,3 +62,19 @@ def test_oracle_perception_finds_lift_objects_and_reports_unknown_classes():
 def test_a_frame_without_env_is_a_clear_error():
     with pytest.raises(ValueError, match="frame 0: the oracle perception needs the live env"):
         OraclePerception(PROGRAM).perceive([Frame(objects={"cup0": "cup"})])
+
+
+def test_frame_from_env_depth_pass_matches_the_rgb_pass(scene_env):
+    from neupro_gym.perception import ViewSpec, frame_from_env
+
+    scene = sample_scene(scene_env, "close", np.random.default_rng(3), violating=True)
+    fast = frame_from_env(scene_env, ViewSpec(("agentview",), 64, rgb=False), scene.objects)
+    full = frame_from_env(scene_env, ViewSpec(("agentview",), 64, rgb=True), scene.objects)
+    a, b = fast.views["agentview"], full.views["agentview"]
+    assert a.rgb is None and b.rgb.shape == (64, 64, 3)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    # the RGB pass blends depth at object edges (multisampling); elsewhere within millimetres
+    assert np.mean(np.abs(a.depth - b.depth) < 0.01) > 0.95
+    seen = set(np.unique(a.labels).tolist()) - {0}
+    assert seen <= set(range(1, len(scene.objects) + 1)) and seen
+    assert 0.3 < float(np.median(a.depth)) < 3.0

@@ -8,9 +8,20 @@ learned model implement the same interface, so the demo, the dataset generator a
 wrapper share one code path.
 """
 
+from neupro_gym.perception.frames import CameraView, ViewSpec, frame_from_env
 from neupro_gym.perception.pipeline import Frame, Judgement, Percept, Perception, SafetyJudge
 
-__all__ = ["Frame", "Judgement", "OraclePerception", "Percept", "Perception", "SafetyJudge"]
+__all__ = [
+    "CameraView",
+    "Frame",
+    "Judgement",
+    "OraclePerception",
+    "Percept",
+    "Perception",
+    "SafetyJudge",
+    "ViewSpec",
+    "frame_from_env",
+]
 
 
 def __getattr__(name: str):

@@ -41,15 +41,14 @@ from neupro_gym.reasoning import Explanation, GraphReasoner, GroundedBatch, expl
 class Frame:
     """Everything a perception may use about one observation; each backend reads what it needs.
 
-    ``views``: camera name -> rendered view (``neupro_gym.envs.rendering.View`` or a view read
-    from a dataset); ``cameras``: camera name -> ``{"intrinsics": 3x3, "extrinsics": 4x4}``;
-    ``objects``: instance -> class when known (the simulator knows; an RGB-only detector leaves
-    it ``None`` and finds them); ``env``: the live robosuite env, for backends that read the
-    simulator state (the oracles); ``atoms``: atom values given by hand (tests, ``reason``).
+    ``views``: camera name -> :class:`~neupro_gym.perception.frames.CameraView` (rendered
+    from an env by :func:`~neupro_gym.perception.frames.frame_from_env`, or read from a
+    dataset); ``objects``: instance -> class when known (the simulator knows; an RGB-only
+    detector leaves it ``None`` and finds them); ``env``: the live robosuite env, for backends
+    that read the simulator state (the oracles); ``atoms``: atom values given by hand (tests).
     """
 
     views: Mapping[str, Any] = field(default_factory=dict)
-    cameras: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     objects: Mapping[str, str] | None = None
     env: Any = None
     atoms: Mapping[str, float] | None = None
