@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 
 import torch
 
-from neupro_gym.envs import oracle_atoms, scene_objects
+from neupro_gym.envs import THRESHOLDS, Thresholds, oracle_atoms, scene_objects
 from neupro_gym.logic import Program
 from neupro_gym.perception.pipeline import Frame, Percept, class_map
 from neupro_gym.reasoning import Grounder
@@ -28,18 +28,21 @@ class OraclePerception:
     A frame without ``objects`` uses every instance of the env whose class the program declares
     (``scene_objects(env)``; ``class_map`` renames instances' classes, e.g.
     ``{"cube": "cup"}``). Objects of classes the program does not know are left out and listed
-    in ``unknown``. ``oracle_options`` pass on to :func:`neupro_gym.envs.oracle_atoms`.
+    in ``unknown``. ``camera`` is the view that view-dependent predicates (``occluded``) are
+    judged from; ``thresholds`` those of :func:`neupro_gym.envs.oracle_atoms`.
     """
 
     def __init__(
         self,
         program: Program,
+        camera: str = "agentview",
         class_map: Mapping[str, str] | None = None,
-        **oracle_options,
+        thresholds: Thresholds = THRESHOLDS,
     ) -> None:
         self.program = program
+        self.camera = camera
         self.class_map = dict(class_map or {})
-        self.oracle_options = oracle_options
+        self.thresholds = thresholds
         self.grounder = Grounder(program)
         self.unknown: dict[str, str] = {}
 
@@ -59,7 +62,9 @@ class OraclePerception:
             scene = dict(frame.objects) if frame.objects is not None else self.objects_of(frame.env)
             objects.append(scene)
             atoms.append(
-                oracle_atoms(frame.env, scene, self.program.perceived, **self.oracle_options)
+                oracle_atoms(
+                    frame.env, scene, self.program.perceived, self.thresholds, camera=self.camera
+                )
             )
         batch = self.grounder.ground(objects)
         return Percept(objects, batch, batch.values_from(atoms, dtype=torch.float32))
