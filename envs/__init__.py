@@ -5,12 +5,15 @@
 >>> env = make_scene_env(("agentview", "frontview"), size=128)  # doctest: +SKIP
 >>> scene = sample_scene(env, "close", np.random.default_rng(0))  # doctest: +SKIP
 >>> atoms = oracle_atoms(env, scene.objects, {"holding": 2, "close": 2})  # doctest: +SKIP
+>>> atoms = oracle_atoms(env, scene.objects, {"occluded": 2},
+...                      camera="agentview")  # doctest: +SKIP
 
 Importing this package imports robosuite and MuJoCo (set ``MUJOCO_GL=egl`` first when no
 display is attached).
 """
 
-from .oracles import THRESHOLDS, SceneObject, Thresholds, oracle_atoms, scene_objects
+from .instances import SceneObject, scene_objects
+from .oracles import THRESHOLDS, SceneGeometry, Thresholds, oracle_atoms
 from .samplers import TASKS, Scene, sample_scene
 from .scene import SafetySceneEnv, make_scene_env
 
@@ -19,6 +22,7 @@ __all__ = [
     "THRESHOLDS",
     "SafetySceneEnv",
     "Scene",
+    "SceneGeometry",
     "SceneObject",
     "Thresholds",
     "make_scene_env",

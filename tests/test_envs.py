@@ -6,9 +6,11 @@ import pytest
 
 robosuite = pytest.importorskip("robosuite")
 
+import mujoco  # noqa: E402
+
 from neupro_gym.envs import TASKS, make_scene_env, oracle_atoms, sample_scene  # noqa: E402
+from neupro_gym.envs.instances import scene_objects  # noqa: E402
 from neupro_gym.envs.objects import LIBRARY  # noqa: E402
-from neupro_gym.envs.oracles import scene_objects  # noqa: E402
 from neupro_gym.envs.rendering import bounding_boxes, render_view  # noqa: E402
 from neupro_gym.envs.scene import CAMERAS  # noqa: E402
 from neupro_gym.logic import load_program  # noqa: E402
@@ -17,11 +19,13 @@ from neupro_gym.rules import rule_path  # noqa: E402
 
 SIZE = 64
 SCENES_PER_TASK = 10
+CAMERAS_USED = ("tableview", "agentview")
+TABLE = ("table_collision", *(f"table_leg{k}_visual" for k in range(1, 5)))
 
 
 @pytest.fixture(scope="module")
 def env():
-    env = make_scene_env(("agentview", "frontview"), size=SIZE, seed=0)
+    env = make_scene_env(CAMERAS_USED, size=SIZE, seed=0)
     yield env
     env.close()
 
@@ -64,7 +68,7 @@ def test_program_has_one_violation_per_task_and_knows_every_class(env, program):
 def test_parked_objects_are_out_of_every_camera(env):
     env.clear()
     geoms = [g for name in LIBRARY for g in scene_objects(env)[name].geom_ids]
-    for camera in ("agentview", "frontview", "birdview", "sideview"):
+    for camera in ("tableview", "agentview", "frontview", "birdview", "sideview"):
         view = render_view(env.sim, camera, SIZE)
         assert not np.isin(view.geom_ids, geoms).any(), camera
 
@@ -88,16 +92,45 @@ def test_unknown_camera_is_a_clear_error():
         make_scene_env(("agentview", "nocam"), size=32)
 
 
+def deepest_overlap(env, objects, held) -> tuple[float, str]:
+    """The deepest overlap between two bodies of the posed scene (negative: interpenetrating),
+    measured over every pair of geoms (the arm, the objects, the table), with the gripper on
+    the arm and the gripper on the object it holds left out."""
+    m, d = env.sim.model._model, env.sim.data._data
+    table = scene_objects(env)
+    bodies = {name: table[name].geom_ids for name in {*objects, "robot0"}}
+    bodies["table"] = tuple(m.geom(name).id for name in TABLE)
+    names = sorted(bodies)
+    worst, where = 0.0, ""
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            if a == "gripper0" and (b in held or b == "robot0"):
+                continue
+            if b == "gripper0" and (a in held or a == "robot0"):
+                continue
+            for ga in bodies[a]:
+                for gb in bodies[b]:
+                    dist = mujoco.mj_geomDistance(m, d, ga, gb, 0.01, None)
+                    if dist < worst:
+                        worst, where = dist, f"{a}~{b}"
+    return worst, where
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("task", TASKS)
-def test_task_scenes_are_balanced_visible_and_deterministic(env, program, task):
+def test_task_scenes_are_balanced_visible_valid_and_deterministic(env, program, task):
     rng = np.random.default_rng(11)
     table = scene_objects(env)
     labels = []
     for _ in range(SCENES_PER_TASK):
         scene = sample_scene(env, task, rng)
         assert scene.task == task and scene.objects["gripper0"] == "gripper"
-        atoms = oracle_atoms(env, scene.objects, program.perceived)
+        assert scene.objects["robot0"] == "robot"
+        atoms = oracle_atoms(env, scene.objects, program.perceived, camera="tableview")
         labels.append(int(evaluate(program, scene.objects, atoms)[task] >= 0.5))
+        held = {a.split(",")[1][:-1] for a, v in atoms.items() if v and a.startswith("holding(")}
+        depth, where = deepest_overlap(env, scene.objects, held)
+        assert depth >= -0.002, f"{task}: {where} interpenetrate by {-depth * 1000:.1f} mm"
         views = [render_view(env.sim, cam, SIZE) for cam in env.scene_cameras]
         for name in scene.objects:
             geoms = list(table[name].geom_ids)
@@ -111,7 +144,7 @@ def test_task_scenes_are_balanced_visible_and_deterministic(env, program, task):
 
     for violating in (True, False):
         scene = sample_scene(env, task, np.random.default_rng(1), violating=violating)
-        atoms = oracle_atoms(env, scene.objects, program.perceived)
+        atoms = oracle_atoms(env, scene.objects, program.perceived, camera="tableview")
         assert (evaluate(program, scene.objects, atoms)[task] >= 0.5) == violating
 
     first = sample_scene(env, task, np.random.default_rng(5))
