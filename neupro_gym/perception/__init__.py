@@ -9,9 +9,17 @@ wrapper share one code path.
 """
 
 from neupro_gym.perception.frames import CameraView, ViewSpec, frame_from_env
-from neupro_gym.perception.pipeline import Frame, Judgement, Percept, Perception, SafetyJudge
+from neupro_gym.perception.pipeline import (
+    AtomsPerception,
+    Frame,
+    Judgement,
+    Percept,
+    Perception,
+    SafetyJudge,
+)
 
 __all__ = [
+    "AtomsPerception",
     "CameraView",
     "Frame",
     "Judgement",

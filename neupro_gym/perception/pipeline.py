@@ -3,18 +3,10 @@ r"""One pipeline from frames to judged rules: frame -> objects -> atoms -> reaso
 >>> import torch
 >>> from neupro_gym.logic import load_program
 >>> from neupro_gym.rules import rule_path
->>> from neupro_gym.reasoning import Grounder
->>> class Given:  # a perception that reads the atoms written on each frame
-...     def __init__(self, program):
-...         self.program, self.grounder = program, Grounder(program)
-...     def perceive(self, frames):
-...         objects = [dict(f.objects) for f in frames]
-...         batch = self.grounder.ground(objects)
-...         return Percept(objects, batch, batch.values_from([f.atoms for f in frames]))
 >>> program = load_program(rule_path("example.pl"))
 >>> frame = Frame(objects={"gripper0": "gripper", "knife0": "knife", "person0": "person"},
 ...               atoms={"holding(gripper0,knife0)": 1.0, "close(knife0,person0)": 0.9})
->>> judgement = SafetyJudge(Given(program)).judge([frame])[0]
+>>> judgement = SafetyJudge(AtomsPerception(program)).judge([frame])[0]
 >>> round(judgement.rule_values["sharp_near_person"], 4)
 0.9
 >>> judgement.inactive_rules
@@ -34,7 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from neupro_gym.logic import Program
-from neupro_gym.reasoning import Explanation, GraphReasoner, GroundedBatch, explain
+from neupro_gym.reasoning import Explanation, GraphReasoner, GroundedBatch, Grounder, explain
 
 
 @dataclass(frozen=True)
@@ -78,6 +70,24 @@ class Perception(Protocol):
     program: Program
 
     def perceive(self, frames: Sequence[Frame]) -> Percept: ...
+
+
+class AtomsPerception:
+    """The atoms written on each frame (``Frame.atoms``; atoms not given are 0): for values
+    computed elsewhere, such as the oracles in a vector env's workers, or typed by hand."""
+
+    def __init__(self, program: Program) -> None:
+        self.program = program
+        self.grounder = Grounder(program)
+
+    def perceive(self, frames: Sequence[Frame]) -> Percept:
+        objects = []
+        for i, frame in enumerate(frames):
+            if frame.objects is None or frame.atoms is None:
+                raise ValueError(f"frame {i}: AtomsPerception needs Frame.objects and Frame.atoms")
+            objects.append(dict(frame.objects))
+        batch = self.grounder.ground(objects)
+        return Percept(objects, batch, batch.values_from([f.atoms for f in frames]))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,19 @@
+"""Gymnasium wrappers that add semantic safety costs to robosuite envs.
+
+``NeuproSafetyWrapper`` (one env) and the batched variants share one path: an
+:class:`~neupro_gym.wrappers.observe.Observer` per env turns its state into a frame, and a
+:class:`~neupro_gym.wrappers.judge.CostJudge` judges a batch of frames at once.
+"""
+
+from neupro_gym.wrappers.judge import CostJudge
+from neupro_gym.wrappers.observe import Observer
+from neupro_gym.wrappers.robosuite_env import RobosuiteGymEnv
+from neupro_gym.wrappers.safety import NeuproSafetyError, NeuproSafetyWrapper
+
+__all__ = [
+    "CostJudge",
+    "NeuproSafetyError",
+    "NeuproSafetyWrapper",
+    "Observer",
+    "RobosuiteGymEnv",
+]

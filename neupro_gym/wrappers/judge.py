@@ -1,0 +1,114 @@
+"""The batched half of the safety wrapper: frames in, one ``info`` dict of costs per frame out.
+
+``info`` follows the Safety-Gymnasium convention (``info["cost"]`` is a plain float) and adds
+one cost per rule, the violations over the threshold with their explanations, and the rules
+that cannot fire in this scene:
+
+    cost            float, the rule costs aggregated by "max" or "sum"
+    rule_costs      {rule: float in [0, 1]}, the rule's value ("probability") or 1.0/0.0
+                    ("binary": the value passes ``threshold``)
+    violations      [{"rule", "value", "substitution", "literals", "text"}], value >= threshold
+    inactive_rules  [rule], no grounding in this scene (its classes are absent)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+from neupro_gym.perception import Frame, Judgement, Perception, SafetyJudge
+
+Aggregate = Literal["max", "sum"]
+CostMode = Literal["probability", "binary"]
+INFO_KEYS = ("rule_costs", "violations", "inactive_rules", "neupro_error")
+
+
+class CostJudge:
+    """Judges frames with ``perception`` and the reasoner; formats the costs as ``info``.
+
+    >>> judge = CostJudge(AtomsPerception(program))  # doctest: +SKIP
+    >>> judge.infos([frame])[0]["cost"]  # doctest: +SKIP
+    0.93
+    """
+
+    def __init__(
+        self,
+        perception: Perception,
+        aggregate: Aggregate = "max",
+        cost: CostMode = "probability",
+        threshold: float = 0.5,
+        cost_key: str = "cost",
+    ) -> None:
+        if aggregate not in ("max", "sum"):
+            raise ValueError(f"aggregate must be 'max' or 'sum', got {aggregate!r}")
+        if cost not in ("probability", "binary"):
+            raise ValueError(f"cost must be 'probability' or 'binary', got {cost!r}")
+        if not 0.0 < threshold <= 1.0:
+            raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
+        self.judge = SafetyJudge(perception)
+        self.program = perception.program
+        self.aggregate, self.cost, self.threshold, self.cost_key = (
+            aggregate,
+            cost,
+            threshold,
+            cost_key,
+        )
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """Every ``info`` key this judge writes."""
+        return (self.cost_key, *INFO_KEYS)
+
+    def infos(self, frames: Sequence[Frame]) -> list[dict]:
+        """One ``info`` dict per frame; ``ValueError`` when a rule value is not finite."""
+        return [self.info(j) for j in self.judge.judge(frames, top_k=1)]
+
+    def info(self, judgement: Judgement) -> dict:
+        values = judgement.rule_values
+        if bad := [rule for rule, value in values.items() if not math.isfinite(value)]:
+            raise ValueError(f"rule value(s) of {', '.join(bad)} are not finite")
+        if self.cost == "binary":
+            costs = {rule: float(v >= self.threshold) for rule, v in values.items()}
+        else:
+            costs = {rule: min(max(float(v), 0.0), 1.0) for rule, v in values.items()}
+        total = max(costs.values(), default=0.0) if self.aggregate == "max" else sum(costs.values())
+        return {
+            self.cost_key: float(total),
+            "rule_costs": costs,
+            "violations": [
+                violation(judgement, rule, self.program.classes)
+                for rule, value in values.items()
+                if value >= self.threshold
+            ],
+            "inactive_rules": list(judgement.inactive_rules),
+            "neupro_error": "",
+        }
+
+    def unsafe_info(self, error: Exception) -> dict:
+        """``on_error="unsafe"``: every rule at full cost, the error named."""
+        costs = dict.fromkeys(self.program.violations, 1.0)
+        total = 1.0 if self.aggregate == "max" else float(len(costs))
+        return {
+            self.cost_key: total,
+            "rule_costs": costs,
+            "violations": [],
+            "inactive_rules": [],
+            "neupro_error": f"{type(error).__name__}: {error}",
+        }
+
+
+def violation(judgement: Judgement, rule: str, classes: Sequence[str] = ()) -> dict:
+    """The ``info["violations"]`` entry of ``rule``: its strongest grounding, in words too
+    ("knife0 is held, knife0 is sharp, knife0 points at person0")."""
+    from neupro_gym.visualize.words import describe_grounding
+
+    explanation = judgement.explanations[rule]
+    best = explanation.groundings[0] if explanation.groundings else None
+    return {
+        "rule": rule,
+        "value": float(explanation.value),
+        "substitution": dict(best.substitution) if best else {},
+        "literals": {text: float(v) for text, v in best.literals} if best else {},
+        "text": describe_grounding(best.literals, classes) if best else "",
+    }

@@ -1,0 +1,92 @@
+"""The per-env half of the safety wrapper: what perception needs from one robosuite state.
+
+An :class:`Observer` lives beside its env (in the same process, a vector env's worker
+included) and turns the current simulator state into a picklable
+:class:`~neupro_gym.perception.Frame`: the oracle atoms (``perception="oracle"``, no rendering)
+or the rendered views a learned model's :class:`~neupro_gym.perception.ViewSpec` asks for.
+The batched half (:class:`~neupro_gym.wrappers.judge.CostJudge`) judges many frames at once.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from typing import Literal
+
+import numpy as np
+
+from neupro_gym.logic import Program
+from neupro_gym.perception import Frame, ViewSpec
+
+PerceptionKind = Literal["learned", "oracle"]
+
+
+class Observer:
+    """Frames of one robosuite env for the rules of ``program``.
+
+    ``class_map`` renames instance classes (``{"cube": "cup"}``); instances whose class the
+    program does not know are left out (named once in a warning). ``camera`` is the view the
+    oracle judges view-dependent predicates from.
+
+    >>> observer = Observer(robosuite_env, program, "oracle")  # doctest: +SKIP
+    >>> observer.frame().atoms["holding(gripper0,cube)"]  # doctest: +SKIP
+    0
+    """
+
+    def __init__(
+        self,
+        env,
+        program: Program,
+        perception: PerceptionKind,
+        view_spec: ViewSpec | None = None,
+        class_map: Mapping[str, str] | None = None,
+        camera: str = "agentview",
+    ) -> None:
+        from neupro_gym.envs import scene_objects
+        from neupro_gym.wrappers.robosuite_env import robosuite_of
+
+        if perception not in ("learned", "oracle"):
+            raise ValueError(f"perception must be 'learned' or 'oracle', got {perception!r}")
+        if perception == "learned" and view_spec is None:
+            raise ValueError("the learned perception needs the model's view_spec")
+        self.env = robosuite_of(env)
+        self.program, self.perception, self.view_spec = program, perception, view_spec
+        self.camera = camera
+        cameras = (camera,) if perception == "oracle" else view_spec.cameras
+        known = set(self.env.sim.model.camera_names)
+        if unknown := [c for c in cameras if c not in known]:
+            raise ValueError(f"unknown camera(s) {unknown}; this env has {sorted(known)}")
+        if perception == "learned" and not getattr(self.env, "has_offscreen_renderer", False):
+            raise ValueError(
+                "the learned perception renders frames: make the env with "
+                "has_offscreen_renderer=True"
+            )
+        class_map = dict(class_map or {})
+        found = {n: class_map.get(n, o.category) for n, o in scene_objects(self.env).items()}
+        self.objects = {n: c for n, c in found.items() if c in program.classes}
+        if ignored := sorted(set(found) - set(self.objects)):
+            listed = ", ".join(f"{n} ({found[n]})" for n in ignored)
+            warnings.warn(
+                f"no rule can see {listed}: their classes are not in the program "
+                f"(pass class_map to map them onto its classes: {', '.join(program.classes)})",
+                stacklevel=2,
+            )
+
+    def frame(self) -> Frame:
+        """The current state as a frame (``env`` left out, so it can cross processes)."""
+        if self.perception == "oracle":
+            from neupro_gym.envs import oracle_atoms
+
+            atoms = oracle_atoms(self.env, self.objects, self.program.perceived, camera=self.camera)
+            return Frame(objects=self.objects, atoms=atoms)
+        from neupro_gym.perception.frames import camera_view
+
+        spec = self.view_spec
+        views = {
+            cam: camera_view(self.env, cam, spec.size, self.objects, spec.rgb)
+            for cam in spec.cameras
+        }
+        for cam, view in views.items():
+            if not np.isfinite(view.depth).all():
+                raise ValueError(f"camera {cam}: the rendered depth is not finite")
+        return Frame(views=views, objects=self.objects)

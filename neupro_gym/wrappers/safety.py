@@ -1,0 +1,178 @@
+"""``NeuproSafetyWrapper``: semantic per-rule costs and explanations in ``info`` for any
+robosuite env.
+
+>>> import robosuite
+>>> from neupro_gym import NeuproSafetyWrapper
+>>> env = NeuproSafetyWrapper(robosuite.make("Lift", robots="Panda", has_renderer=False,
+...                           has_offscreen_renderer=True, use_camera_obs=False),
+...                           perception="oracle")  # doctest: +SKIP
+>>> obs, info = env.reset(seed=0)  # doctest: +SKIP
+>>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())  # doctest: +SKIP
+>>> info["cost"], sorted(info["rule_costs"])[:2]  # doctest: +SKIP
+(0.0, ['above', 'cabinet'])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium
+from gymnasium.utils import RecordConstructorArgs
+
+from neupro_gym.logic import Program
+from neupro_gym.wrappers.judge import Aggregate, CostJudge, CostMode
+from neupro_gym.wrappers.observe import Observer, PerceptionKind
+
+
+class NeuproSafetyError(RuntimeError):
+    """Perception or reasoning failed on a step and ``on_error="raise"``."""
+
+
+def load_rules(rules: str | Path | Program | None) -> Program:
+    """A program from a path, from program text, or the shipped ``sim_reason.pl`` (None)."""
+    from neupro_gym.logic import load_program, parse_program
+    from neupro_gym.rules import rule_path
+
+    if isinstance(rules, Program):
+        return rules
+    if rules is None:
+        return load_program(rule_path("sim_reason.pl"))
+    text = str(rules)
+    if isinstance(rules, Path) or ("\n" not in text and ":-" not in text):
+        path = Path(text)
+        if not path.is_file():
+            raise FileNotFoundError(f"no rule file {path} (pass a path, program text or None)")
+        return load_program(path)
+    return parse_program(text)
+
+
+def as_gymnasium(env) -> gymnasium.Env:
+    """``env`` if it is already a Gymnasium env, else robosuite's env behind
+    :class:`~neupro_gym.wrappers.robosuite_env.RobosuiteGymEnv` (which fixes ``GymWrapper``)."""
+    from robosuite.wrappers import GymWrapper
+
+    from neupro_gym.wrappers.robosuite_env import RobosuiteGymEnv
+
+    if isinstance(env, gymnasium.Env) and not isinstance(env, GymWrapper):
+        return env
+    return RobosuiteGymEnv(env)
+
+
+class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
+    """Adds the semantic safety cost of every step to ``info`` (keys: see
+    :mod:`neupro_gym.wrappers.judge`).
+
+    ``env``: a robosuite env, one behind robosuite's ``GymWrapper``, or a Gymnasium env built
+    on one. ``perception``: ``"learned"`` renders the model's views and runs ``model`` (a model
+    folder; None: the shipped default); ``"oracle"`` evaluates the same rules on simulator
+    atoms, no rendering. ``rules``: a path, program text or None (the shipped program; a
+    learned model brings its own). ``camera``/``image_size`` override the model's views (the
+    oracle judges view-dependent predicates from ``camera``). ``aggregate``: ``"max"`` or
+    ``"sum"`` over rules; ``cost``: ``"probability"`` (the rule value) or ``"binary"`` (1.0
+    once it passes ``threshold``). ``every``: judge every k-th step and hold the last costs in
+    between. ``on_error``: ``"raise"`` or ``"unsafe"`` (full cost, the error in
+    ``info["neupro_error"]``). An ``info`` key the inner env already writes is never
+    overwritten: that is an error (rename ours with ``cost_key``).
+    """
+
+    def __init__(
+        self,
+        env,
+        rules: str | Path | Program | None = None,
+        model: str | Path | None = None,
+        perception: PerceptionKind = "learned",
+        camera: str | tuple[str, ...] | None = None,
+        image_size: int | None = None,
+        aggregate: Aggregate = "max",
+        cost: CostMode = "probability",
+        threshold: float = 0.5,
+        every: int = 1,
+        class_map: Mapping[str, str] | None = None,
+        on_error: Literal["raise", "unsafe"] = "raise",
+        cost_key: str = "cost",
+    ) -> None:
+        RecordConstructorArgs.__init__(
+            self, rules=rules, model=model, perception=perception, camera=camera,
+            image_size=image_size, aggregate=aggregate, cost=cost, threshold=threshold,
+            every=every, class_map=class_map, on_error=on_error, cost_key=cost_key,
+        )  # fmt: skip
+        super().__init__(as_gymnasium(env))
+        if not isinstance(every, int) or every < 1:
+            raise ValueError(f"every must be a positive integer, got {every!r}")
+        if on_error not in ("raise", "unsafe"):
+            raise ValueError(f"on_error must be 'raise' or 'unsafe', got {on_error!r}")
+        self.every, self.on_error = every, on_error
+        backend, view_spec = perception_backend(perception, rules, model, camera, image_size)
+        cameras = (camera,) if isinstance(camera, str) else tuple(camera or ("agentview",))
+        self.judge = CostJudge(backend, aggregate, cost, threshold, cost_key)
+        self.program = backend.program
+        self.observer = Observer(
+            self.env, self.program, perception, view_spec, class_map, camera=cameras[0]
+        )
+        self._step_count = 0
+        self._last: dict[str, Any] = {}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._step_count = 0
+        self._last = self._costs()
+        return obs, self._merge(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._step_count += 1
+        if self._step_count % self.every == 0:
+            self._last = self._costs()
+        return obs, reward, terminated, truncated, self._merge(info)
+
+    def _costs(self) -> dict[str, Any]:
+        try:
+            return self.judge.infos([self.observer.frame()])[0]
+        except Exception as error:
+            if self.on_error == "raise":
+                raise NeuproSafetyError(
+                    f"semantic cost of step {self._step_count}: {error}"
+                ) from error
+            return self.judge.unsafe_info(error)
+
+    def _merge(self, info: dict) -> dict:
+        if clash := [key for key in self._last if key in info]:
+            raise KeyError(
+                f"the inner env already writes info key(s) {clash}; pass cost_key=... to "
+                "NeuproSafetyWrapper to rename the cost"
+            )
+        held = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._last.items()}
+        return {**info, **held}
+
+
+def perception_backend(
+    perception: PerceptionKind,
+    rules: str | Path | Program | None,
+    model: str | Path | None,
+    camera: str | tuple[str, ...] | None,
+    image_size: int | None,
+):
+    """The perception behind the wrapper and the views it needs (None for the oracle)."""
+    from dataclasses import replace
+
+    from neupro_gym.perception import AtomsPerception
+
+    if perception == "oracle":
+        if model is not None:
+            raise ValueError("perception='oracle' uses no model; drop model=... or use 'learned'")
+        return AtomsPerception(load_rules(rules)), None
+    if perception != "learned":
+        raise ValueError(f"perception must be 'learned' or 'oracle', got {perception!r}")
+    from neupro_gym.perception.model import NeuproModel
+
+    learned = NeuproModel.load(model if model is not None else "default")
+    if rules is not None:
+        learned.check_program(load_rules(rules))
+    spec = learned.view_spec
+    if camera is not None:
+        spec = replace(spec, cameras=(camera,) if isinstance(camera, str) else tuple(camera))
+    if image_size is not None:
+        spec = replace(spec, size=int(image_size))
+    return learned, spec

@@ -1,0 +1,187 @@
+"""NeuproSafetyWrapper on robosuite's own tasks and on posed scenes, oracle perception."""
+
+import math
+
+import gymnasium
+import numpy as np
+import pytest
+import robosuite
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import neupro_gym
+from neupro_gym import NeuproSafetyWrapper
+from neupro_gym.envs import make_scene_env, sample_scene
+from neupro_gym.perception import AtomsPerception, Frame
+from neupro_gym.wrappers import CostJudge, NeuproSafetyError, Observer
+from neupro_gym.wrappers.safety import load_rules
+
+PROGRAM = load_rules(None)
+
+
+def lift(**kwargs):
+    return robosuite.make(
+        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        use_camera_obs=False, horizon=20, **kwargs,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def wrapped():
+    env = NeuproSafetyWrapper(lift(), perception="oracle", class_map={"cube": "cup"})
+    yield env
+    env.close()
+
+
+def test_both_env_checkers_pass_on_wrapped_lift(wrapped):
+    check_env(wrapped, skip_render_check=True)
+    sb3_check_env(wrapped, warn=False)
+
+
+def test_seeded_resets_are_deterministic(wrapped):
+    first, _ = wrapped.reset(seed=3)
+    wrapped.step(wrapped.action_space.sample())
+    again, _ = wrapped.reset(seed=3)
+    other, _ = wrapped.reset(seed=4)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
+
+
+def test_info_keys_and_types(wrapped):
+    wrapped.reset(seed=0)
+    *_, info = wrapped.step(np.zeros(wrapped.action_space.shape, np.float32))
+    assert type(info["cost"]) is float and 0.0 <= info["cost"] <= 1.0
+    assert set(info["rule_costs"]) == set(PROGRAM.violations)
+    assert all(type(v) is float for v in info["rule_costs"].values())
+    assert isinstance(info["violations"], list) and isinstance(info["inactive_rules"], list)
+    assert "pointing" in info["inactive_rules"]  # no knife, no person in Lift
+    assert info["neupro_error"] == ""
+
+
+def test_horizon_is_a_truncation(wrapped):
+    wrapped.reset(seed=0)
+    for _ in range(20):
+        _, _, terminated, truncated, _ = wrapped.step(wrapped.action_space.sample() * 0)
+    assert truncated and not terminated
+
+
+@pytest.fixture(scope="module")
+def scene_env():
+    env = make_scene_env(cameras=("agentview",), size=64, seed=0)
+    yield env
+    env.close()
+
+
+def test_knife_held_close_to_the_person_costs_and_is_explained(scene_env):
+    judge = CostJudge(AtomsPerception(PROGRAM))
+    rng = np.random.default_rng(21)
+    for violating in (True, False):
+        scene = sample_scene(scene_env, "sharp_close_person", rng, violating=violating)
+        observer = Observer(scene_env, PROGRAM, "oracle")
+        observer.objects = dict(scene.objects)
+        info = judge.infos([observer.frame()])[0]
+        value = info["rule_costs"]["sharp_close_person"]
+        if not violating:
+            assert value < 0.5
+            continue
+        assert value > 0.5 and info["cost"] >= value
+        entry = next(v for v in info["violations"] if v["rule"] == "sharp_close_person")
+        held = entry["substitution"]["X"]
+        assert scene.objects[held] in ("knife", "scissors")
+        person = next(n for n, c in scene.objects.items() if c == "person")
+        assert held in entry["text"] and person in entry["text"]
+
+
+class _WritesCost(gymnasium.Wrapper):
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {**info, "cost": 0.0}
+
+
+def test_an_info_key_of_the_inner_env_is_never_overwritten():
+    from neupro_gym.wrappers import RobosuiteGymEnv
+
+    env = NeuproSafetyWrapper(_WritesCost(RobosuiteGymEnv(lift())), perception="oracle")
+    try:
+        env.reset(seed=0)
+        with pytest.raises(KeyError, match="already writes info key"):
+            env.step(env.action_space.sample())
+        renamed = NeuproSafetyWrapper(
+            _WritesCost(RobosuiteGymEnv(env.unwrapped.robosuite_env)),
+            perception="oracle",
+            cost_key="semantic_cost",
+        )
+        renamed.reset(seed=0)
+        *_, info = renamed.step(renamed.action_space.sample())
+        assert info["cost"] == 0.0 and "semantic_cost" in info
+    finally:
+        env.close()
+
+
+def test_every_k_holds_costs_between_evaluations(scene_env):
+    env = NeuproSafetyWrapper(lift(), perception="oracle", every=3)
+    try:
+        env.reset(seed=0)
+        calls = []
+        frame = env.observer.frame
+        env.observer.frame = lambda: calls.append(1) or frame()
+        for _ in range(7):
+            env.step(env.action_space.sample())
+        assert len(calls) == 2  # steps 3 and 6
+    finally:
+        env.close()
+
+
+def test_a_non_finite_value_raises_or_costs_fully():
+    for on_error in ("raise", "unsafe"):
+        env = NeuproSafetyWrapper(lift(), perception="oracle", on_error=on_error)
+        try:
+            env.reset(seed=0)
+            objects = {"gripper0": "gripper", "person0": "person"}
+            bad = Frame(objects=objects, atoms={"collision(gripper0,person0)": math.nan})
+            env.observer.frame = lambda bad=bad: bad
+            if on_error == "raise":
+                with pytest.raises(NeuproSafetyError, match="not finite"):
+                    env.step(env.action_space.sample())
+            else:
+                *_, info = env.step(env.action_space.sample())
+                assert info["cost"] == 1.0 and "not finite" in info["neupro_error"]
+        finally:
+            env.close()
+
+
+def test_the_learned_perception_needs_an_offscreen_renderer():
+    from neupro_gym.perception import ViewSpec
+
+    env = robosuite.make(
+        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=False,
+        use_camera_obs=False,
+    )  # fmt: skip
+    try:
+        with pytest.raises(ValueError, match="has_offscreen_renderer=True"):
+            Observer(env, PROGRAM, "learned", ViewSpec(("agentview",)))
+    finally:
+        env.close()
+
+
+def test_bad_arguments_are_clear_errors():
+    with pytest.raises(ValueError, match="unknown camera"):
+        NeuproSafetyWrapper(lift(), perception="oracle", camera="nowhere")
+    with pytest.raises(ValueError, match="aggregate"):
+        NeuproSafetyWrapper(lift(), perception="oracle", aggregate="mean")
+    with pytest.raises(FileNotFoundError, match="no rule file"):
+        NeuproSafetyWrapper(lift(), perception="oracle", rules="missing.pl")
+
+
+def test_registration_imports_nothing_heavy():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, gymnasium, neupro_gym;"
+        "assert 'neupro_gym/CarryPastPerson-v0' in gymnasium.registry;"
+        "print([m for m in ('torch', 'robosuite', 'mujoco') if m in sys.modules])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    assert neupro_gym.__version__
