@@ -185,3 +185,48 @@ def test_registration_imports_nothing_heavy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
     assert neupro_gym.__version__
+
+
+def _lift_factory():
+    return lift()
+
+
+def test_a_gymnasium_vector_env_of_two_gives_per_env_costs():
+    from neupro_gym.wrappers import make_safety_vec_env
+
+    envs = make_safety_vec_env(
+        _lift_factory, 2, perception="oracle", class_map={"cube": "cup"}, every=2
+    )
+    try:
+        _, infos = envs.reset(seed=0)
+        assert infos["cost"].shape == (2,) and infos["_cost"].all()
+        rules = {k for k in infos["rule_costs"] if not k.startswith("_")}
+        assert rules == set(PROGRAM.violations)
+        actions = np.zeros((2, *envs.single_action_space.shape), np.float32)
+        for _ in range(3):
+            _, _, _, _, infos = envs.step(actions)
+        assert infos["rule_costs"]["collision"].shape == (2,)
+        assert "neupro_frame" not in infos
+    finally:
+        envs.close()
+
+
+def test_the_sb3_vec_env_matches_the_single_wrapper():
+    from neupro_gym.wrappers import make_safety_sb3_vec_env
+
+    venv = make_safety_sb3_vec_env(_lift_factory, 2, perception="oracle")
+    single = NeuproSafetyWrapper(lift(), perception="oracle")
+    try:
+        venv.seed(5)
+        venv.reset()
+        _, reset_info = single.reset(seed=5)
+        assert venv.reset_infos[0]["rule_costs"] == reset_info["rule_costs"]
+        action = np.zeros(single.action_space.shape, np.float32)
+        _, _, _, infos = venv.step(np.stack([action, action]))
+        *_, info = single.step(action)
+        assert len(infos) == 2 and "neupro_frame" not in infos[0]
+        assert infos[0]["rule_costs"] == info["rule_costs"]
+        assert infos[0]["cost"] == info["cost"]
+    finally:
+        venv.close()
+        single.close()

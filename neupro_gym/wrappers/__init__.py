@@ -9,11 +9,23 @@ from neupro_gym.wrappers.judge import CostJudge
 from neupro_gym.wrappers.observe import Observer
 from neupro_gym.wrappers.robosuite_env import RobosuiteGymEnv
 from neupro_gym.wrappers.safety import NeuproSafetyError, NeuproSafetyWrapper
+from neupro_gym.wrappers.vector import (
+    FrameRecorder,
+    NeuproSafetyVecEnv,
+    NeuproSafetyVectorWrapper,
+    make_safety_sb3_vec_env,
+    make_safety_vec_env,
+)
 
 __all__ = [
     "CostJudge",
+    "FrameRecorder",
     "NeuproSafetyError",
+    "NeuproSafetyVecEnv",
+    "NeuproSafetyVectorWrapper",
     "NeuproSafetyWrapper",
     "Observer",
     "RobosuiteGymEnv",
+    "make_safety_sb3_vec_env",
+    "make_safety_vec_env",
 ]

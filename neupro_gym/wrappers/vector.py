@@ -1,0 +1,252 @@
+"""Batched safety costs: each sub-env renders (or reads its oracle atoms) where it runs, and one
+perception + reasoner call per step judges every sub-env's frame.
+
+Each sub-env is wrapped in :class:`FrameRecorder`, which puts its frame in
+``info["neupro_frame"]`` (vector workers included); :class:`NeuproSafetyVectorWrapper`
+(Gymnasium vector envs) and :class:`NeuproSafetyVecEnv` (stable-baselines3 ``VecEnv``) take
+those frames out and put the costs in, per env, under the same keys as
+:class:`~neupro_gym.wrappers.NeuproSafetyWrapper`.
+
+>>> import gymnasium, neupro_gym
+>>> envs = make_safety_vec_env("neupro_gym/CarryPastPerson-v0", 4,
+...                            perception="oracle")  # doctest: +SKIP
+>>> obs, infos = envs.reset(seed=0)  # doctest: +SKIP
+>>> infos["cost"].shape  # doctest: +SKIP
+(4,)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+from gymnasium.vector import VectorWrapper
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnvWrapper
+
+from neupro_gym.logic import Program
+from neupro_gym.wrappers.judge import CostJudge
+from neupro_gym.wrappers.observe import Observer, PerceptionKind
+from neupro_gym.wrappers.safety import NeuproSafetyError, as_gymnasium, perception_backend
+
+FRAME_KEY = "neupro_frame"
+
+
+class FrameRecorder(gymnasium.Wrapper):
+    """Puts the env's :class:`~neupro_gym.perception.Frame` in ``info["neupro_frame"]`` at
+    reset and every ``every``-th step (``None`` in between), for a batched judge to read.
+
+    The arguments after ``env`` are :class:`Observer`'s.
+    """
+
+    def __init__(
+        self,
+        env,
+        program: Program,
+        perception: PerceptionKind,
+        view_spec=None,
+        class_map: Mapping[str, str] | None = None,
+        camera: str = "agentview",
+        every: int = 1,
+    ) -> None:
+        super().__init__(as_gymnasium(env))
+        self.observer = Observer(self.env, program, perception, view_spec, class_map, camera)
+        self.every, self._steps = every, 0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._steps = 0
+        return obs, {**info, FRAME_KEY: self._frame()}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._steps += 1
+        frame = self._frame() if self._steps % self.every == 0 else None
+        return obs, reward, terminated, truncated, {**info, FRAME_KEY: frame}
+
+    def _frame(self):
+        try:
+            return self.observer.frame()
+        except Exception as error:  # judged (raise or unsafe) where the costs are made
+            return error
+
+
+class _BatchJudge:
+    """Judges the frames of all sub-envs in one call and holds each env's last costs."""
+
+    def __init__(self, judge: CostJudge, num_envs: int, on_error: str) -> None:
+        self.judge, self.on_error = judge, on_error
+        self.last: list[dict[str, Any]] = [{} for _ in range(num_envs)]
+
+    def update(self, frames: Sequence[Any]) -> list[dict[str, Any]]:
+        fresh = [i for i, f in enumerate(frames) if f is not None]
+        good = [i for i in fresh if not isinstance(frames[i], Exception)]
+        for i in fresh:
+            if isinstance(frames[i], Exception):
+                self.last[i] = self._failed(frames[i], i)
+        if good:
+            try:
+                infos = self.judge.infos([frames[i] for i in good])
+            except Exception as error:
+                infos = [self._failed(error, i) for i in good]
+            for i, info in zip(good, infos, strict=True):
+                self.last[i] = info
+        return [
+            {k: (dict(v) if isinstance(v, dict) else v) for k, v in s.items()} for s in self.last
+        ]
+
+    def _failed(self, error: Exception, env: int) -> dict[str, Any]:
+        if self.on_error == "raise":
+            raise NeuproSafetyError(f"semantic cost of sub-env {env}: {error}") from error
+        return self.judge.unsafe_info(error)
+
+
+def _judge(perception, rules, model, camera, image_size, aggregate, cost, threshold, cost_key):
+    backend, spec = perception_backend(perception, rules, model, camera, image_size)
+    return CostJudge(backend, aggregate, cost, threshold, cost_key), spec
+
+
+class NeuproSafetyVectorWrapper(VectorWrapper):
+    """Per-env semantic costs for a Gymnasium vector env whose sub-envs are
+    :class:`FrameRecorder` s (:func:`make_safety_vec_env` builds one); ``info`` keys as the
+    single wrapper's, batched the Gymnasium way (``infos["cost"][i]``, ``infos["_cost"]``)."""
+
+    def __init__(self, env: gymnasium.vector.VectorEnv, judge: CostJudge, on_error: str = "raise"):
+        super().__init__(env)
+        self.batch = _BatchJudge(judge, env.num_envs, on_error)
+        self.judge = judge
+
+    def reset(self, *, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        return obs, self._with_costs(infos)
+
+    def step(self, actions):
+        obs, rewards, terminated, truncated, infos = self.env.step(actions)
+        return obs, rewards, terminated, truncated, self._with_costs(infos)
+
+    def _with_costs(self, infos: dict) -> dict:
+        if FRAME_KEY not in infos:
+            raise KeyError("sub-envs must be FrameRecorders (use make_safety_vec_env)")
+        frames = infos.pop(FRAME_KEY)
+        mask = infos.pop(f"_{FRAME_KEY}")
+        costs = self.batch.update([f if m else None for f, m in zip(frames, mask, strict=True)])
+        for i, info in enumerate(costs):
+            if clash := [k for k in info if k in infos]:
+                raise KeyError(f"sub-env {i} already writes info key(s) {clash}")
+        merged: dict = {}
+        for i, info in enumerate(costs):
+            merged = self._add_info(merged, info, i)
+        return {**infos, **merged}
+
+
+def make_safety_vec_env(
+    env: str | Callable[[], Any],
+    num_envs: int,
+    vectorization_mode: str = "sync",
+    rules: str | Path | Program | None = None,
+    model: str | Path | None = None,
+    perception: PerceptionKind = "learned",
+    camera: str | None = None,
+    image_size: int | None = None,
+    aggregate: str = "max",
+    cost: str = "probability",
+    threshold: float = 0.5,
+    every: int = 1,
+    class_map: Mapping[str, str] | None = None,
+    on_error: str = "raise",
+    cost_key: str = "cost",
+    **env_kwargs,
+) -> NeuproSafetyVectorWrapper:
+    """``num_envs`` copies of ``env`` (a robosuite task name, or a function returning a
+    robosuite or Gymnasium env) in a Gymnasium ``SyncVectorEnv`` or ``AsyncVectorEnv``
+    (``vectorization_mode="async"``), judged in one batch per step."""
+    judge, spec = _judge(perception, rules, model, camera, image_size, aggregate, cost,
+                         threshold, cost_key)  # fmt: skip
+    factory = _factory(env, judge.program, perception, spec, class_map, camera, every, env_kwargs)
+    fns = [factory] * num_envs
+    if vectorization_mode == "async":
+        vector = gymnasium.vector.AsyncVectorEnv(fns, context="spawn")
+    elif vectorization_mode == "sync":
+        vector = gymnasium.vector.SyncVectorEnv(fns)
+    else:
+        raise ValueError(
+            f"vectorization_mode must be 'sync' or 'async', got {vectorization_mode!r}"
+        )
+    return NeuproSafetyVectorWrapper(vector, judge, on_error)
+
+
+class _factory:
+    """A picklable sub-env constructor (``AsyncVectorEnv`` and ``SubprocVecEnv`` send it)."""
+
+    def __init__(self, env, program, perception, spec, class_map, camera, every, env_kwargs):
+        self.env, self.env_kwargs = env, env_kwargs
+        self.args = (program, perception, spec, class_map, camera or "agentview", every)
+
+    def __call__(self) -> FrameRecorder:
+        if callable(self.env):
+            inner = self.env()
+        else:
+            import robosuite
+
+            import neupro_gym.envs  # noqa: F401  (registers our tasks with robosuite)
+
+            options = {"robots": "Panda", "use_camera_obs": False, **self.env_kwargs}
+            inner = robosuite.make(
+                self.env, has_renderer=False, has_offscreen_renderer=True, **options
+            )
+        return FrameRecorder(inner, *self.args)
+
+
+def make_safety_sb3_vec_env(
+    env: str | Callable[[], Any],
+    num_envs: int,
+    subprocess: bool = False,
+    **options,
+):
+    """The stable-baselines3 counterpart of :func:`make_safety_vec_env`: a ``DummyVecEnv``
+    (or ``SubprocVecEnv``) of :class:`FrameRecorder` s behind :class:`NeuproSafetyVecEnv`."""
+    names = ("rules", "model", "perception", "camera", "image_size", "aggregate", "cost",
+             "threshold", "cost_key")  # fmt: skip
+    defaults = {"perception": "learned", "aggregate": "max", "cost": "probability",
+                "threshold": 0.5, "cost_key": "cost"}  # fmt: skip
+    judge_args = {n: options.pop(n, defaults.get(n)) for n in names}
+    judge, spec = _judge(**judge_args)
+    factory = _factory(
+        env, judge.program, judge_args["perception"], spec, options.pop("class_map", None),
+        judge_args["camera"], options.pop("every", 1), options.pop("env_kwargs", {}),
+    )  # fmt: skip
+    on_error = options.pop("on_error", "raise")
+    if options:
+        raise TypeError(f"unknown option(s) {sorted(options)}")
+    fns = [factory] * num_envs
+    venv = SubprocVecEnv(fns, start_method="spawn") if subprocess else DummyVecEnv(fns)
+    return NeuproSafetyVecEnv(venv, judge, on_error)
+
+
+class NeuproSafetyVecEnv(VecEnvWrapper):
+    """stable-baselines3 ``VecEnvWrapper`` with per-env semantic costs in each env's ``info``;
+    sub-envs are :class:`FrameRecorder` s (:func:`make_safety_sb3_vec_env` builds one)."""
+
+    def __init__(self, venv, judge: CostJudge, on_error: str = "raise") -> None:
+        super().__init__(venv)
+        self.judge = judge
+        self.batch = _BatchJudge(judge, venv.num_envs, on_error)
+
+    def reset(self):
+        obs = self.venv.reset()
+        infos = self.venv.reset_infos
+        costs = self.batch.update([info.pop(FRAME_KEY, None) for info in infos])
+        self.reset_infos = [{**info, **own} for info, own in zip(infos, costs, strict=True)]
+        return obs
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        if any(FRAME_KEY not in info for info in infos):
+            raise KeyError("sub-envs must be FrameRecorders (use make_safety_sb3_vec_env)")
+        costs = self.batch.update([info.pop(FRAME_KEY) for info in infos])
+        for i, (info, own) in enumerate(zip(infos, costs, strict=True)):
+            if clash := [k for k in own if k in info]:
+                raise KeyError(f"sub-env {i} already writes info key(s) {clash}")
+            info.update(own)
+        return obs, rewards, dones, infos
