@@ -167,9 +167,8 @@ def perception_backend(
         raise ValueError(f"perception must be 'learned' or 'oracle', got {perception!r}")
     from neupro_gym.perception.model import NeuproModel
 
-    learned = NeuproModel.load(model if model is not None else "default")
-    if rules is not None:
-        learned.check_program(load_rules(rules))
+    program = load_rules(rules) if rules is not None else None
+    learned = NeuproModel.load(model if model is not None else "default", program=program)
     spec = learned.view_spec
     if camera is not None:
         spec = replace(spec, cameras=(camera,) if isinstance(camera, str) else tuple(camera))
