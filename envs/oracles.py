@@ -84,7 +84,7 @@ class Thresholds:
 
 THRESHOLDS = Thresholds()
 VISUAL_GROUP = 1  # robosuite puts visual geoms in group 1 (what cameras render)
-POINTS_PER_OBJECT = 64  # visibility and pointing sample at most this many points per instance
+POINTS_PER_OBJECT = 24  # visibility and pointing sample at most this many points per instance
 
 # sample points in a geom's local box, as fractions of its half sizes: centre, 6 faces, 8 corners
 _FRACTIONS = np.array(
@@ -269,15 +269,45 @@ class SceneGeometry:
         """Instance index owning each geom id, -1 for geoms of no listed instance."""
         return self._owner_table[gids]
 
-    def ray_to_instance(self, i: int, point: np.ndarray, direction: np.ndarray) -> float:
-        """Distance along the unit ``direction`` from ``point`` to the first geom of instance
-        ``i`` (meshes as their box), ``inf`` if the ray misses it."""
-        best = np.inf
-        for gid in self.objects[i].geom_ids:
-            dist = _ray_geom(self, gid, point, direction)
-            if 0 <= dist < best:
-                best = dist
+    @cached_property
+    def _instance_boxes(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per instance: its geom ids and their oriented boxes (see ``oriented_boxes``)."""
+        out = []
+        for obj in self.objects:
+            gids = np.array(obj.geom_ids)
+            out.append((gids, *self.oriented_boxes(gids)))
+        return out
+
+    def rays_to_instance(self, i: int, point: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(D,) distance along each unit direction (D, 3) from ``point`` to the first geom of
+        instance ``i`` (meshes as their box), ``inf`` where the ray misses it. Only geoms whose
+        own box a ray enters are cast against, nearest first."""
+        gids, centre, rot, half = self._instance_boxes[i]
+        local = np.einsum("gji,gj->gi", rot, point - centre)  # (G, 3)
+        low, high = _slabs(local[None], np.einsum("gji,dj->dgi", rot, directions), half[None])
+        entry = np.where((low <= high) & (high >= 0), np.maximum(low, 0.0), np.inf)  # (D, G)
+        best = np.full(len(directions), np.inf)
+        for d, direction in enumerate(directions):
+            for k in np.argsort(entry[d]):
+                if entry[d, k] >= best[d]:
+                    break
+                dist = _ray_geom(self, int(gids[k]), point, direction)
+                if 0 <= dist < best[d]:
+                    best[d] = dist
         return best
+
+
+def _slabs(origin: np.ndarray, direction: np.ndarray, half: np.ndarray):
+    """The line ``origin + t * direction`` (box coordinates, (..., 3)) against the boxes
+    ``|x| <= half``: the interval ``low <= t <= high`` (..., ) inside each, empty where
+    ``low > high``."""
+    flat = np.abs(direction) < 1e-12
+    within = np.abs(origin) <= half
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (-half - origin) / direction, (half - origin) / direction
+    low = np.where(flat, np.where(within, -np.inf, np.inf), np.minimum(t1, t2))
+    high = np.where(flat, np.where(within, np.inf, -np.inf), np.maximum(t1, t2))
+    return low.max(axis=-1), high.min(axis=-1)
 
 
 def _ray_geom(g: SceneGeometry, gid: int, point: np.ndarray, direction: np.ndarray) -> float:
@@ -349,12 +379,7 @@ def _column_tops(xy: np.ndarray, centre: np.ndarray, rot: np.ndarray, half: np.n
     offset = np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)[:, None] - centre[None]
     a = np.einsum("gji,pgj->pgi", rot, offset)  # (P, G, 3)
     b = np.broadcast_to(rot[:, 2, :][None], a.shape)  # z row of R: R^T e_z
-    flat = np.abs(b) < 1e-9
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z1, z2 = (-half - a) / b, (half - a) / b
-    low = np.where(flat, np.where(np.abs(a) <= half, -np.inf, np.inf), np.minimum(z1, z2))
-    high = np.where(flat, np.where(np.abs(a) <= half, np.inf, -np.inf), np.maximum(z1, z2))
-    low, high = low.max(axis=-1), high.min(axis=-1)
+    low, high = _slabs(a, b, half)
     return np.where(low <= high, high, -np.inf)
 
 
@@ -370,7 +395,7 @@ def inside(g: SceneGeometry) -> np.ndarray:
         if i != j:
             point = (lo[i] + hi[i]) / 2
             axes = _DIRECTIONS @ g.d.xmat[g.objects[j].body_id].reshape(3, 3).T
-            sides = sum(np.isfinite(g.ray_to_instance(j, point, d)) for d in axes)
+            sides = np.isfinite(g.rays_to_instance(j, point, axes)).sum()
             out[i, j] = sides >= g.th.inside_sides
     return out
 
@@ -384,7 +409,6 @@ def holding(g: SceneGeometry) -> np.ndarray:
     if not len(pairs) or not grippers:
         return out
     lo, hi = g.boxes
-    depth = g.distances()
     for i in grippers:
         obj = g.objects[i]
         touched = []
@@ -398,7 +422,7 @@ def holding(g: SceneGeometry) -> np.ndarray:
         margin = g.th.grasp_margin
         for j in touched[0] & touched[1]:
             between = np.all(middle >= lo[j] - margin) and np.all(middle <= hi[j] + margin)
-            out[i, j] = bool(between and depth[i, j] >= -g.th.penetration)
+            out[i, j] = bool(between and g.distances()[i, j] >= -g.th.penetration)
     return out
 
 
@@ -464,7 +488,7 @@ def point_to(g: SceneGeometry) -> np.ndarray:
         reachable = np.linalg.norm(np.clip(tip, lo, hi) - tip, axis=1) <= g.th.pointing_range
         for j in np.flatnonzero(reachable & ~out[i]):
             if j != i:
-                out[i, j] = g.ray_to_instance(j, tip, axis) <= g.th.pointing_range
+                out[i, j] = g.rays_to_instance(j, tip, axis[None])[0] <= g.th.pointing_range
     out[np.arange(g.n), np.arange(g.n)] = False
     return out
 
@@ -522,7 +546,7 @@ def oracle_atoms(
     pairs = [(i, j) for i in range(len(names)) for j in range(len(names)) if i != j]
     atoms: dict[str, int] = {}
     for pred in predicates:
-        values = geometry.value(pred)
+        values = geometry.value(pred).tolist()
         for i, j in pairs:
-            atoms[format_atom(pred, (names[i], names[j]))] = int(values[i, j])
+            atoms[format_atom(pred, (names[i], names[j]))] = int(values[i][j])
     return atoms
