@@ -230,3 +230,28 @@ def test_the_sb3_vec_env_matches_the_single_wrapper():
     finally:
         venv.close()
         single.close()
+
+
+def test_a_camera_the_env_already_renders_is_not_rendered_again():
+    from neupro_gym.perception import ViewSpec
+    from neupro_gym.perception.frames import camera_view
+
+    env = robosuite.make(
+        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        use_camera_obs=True, camera_names="agentview", camera_heights=64, camera_widths=64,
+        camera_depths=True, camera_segmentations="element",
+    )  # fmt: skip
+    try:
+        env.reset()
+        observer = Observer(env, PROGRAM, "learned", ViewSpec(("agentview",), 64, rgb=True))
+        render, calls = env.sim.render, []
+        env.sim.render = lambda *a, **k: calls.append(k) or render(*a, **k)
+        reused = observer.frame().views["agentview"]
+        assert calls == []
+        env.sim.render = render
+        fresh = camera_view(env, "agentview", 64, observer.objects, rgb=True)
+        np.testing.assert_array_equal(reused.labels, fresh.labels)
+        np.testing.assert_array_equal(reused.rgb, fresh.rgb)
+        np.testing.assert_allclose(reused.depth, fresh.depth, atol=1e-4)
+    finally:
+        env.close()

@@ -83,10 +83,54 @@ class Observer:
 
         spec = self.view_spec
         views = {
-            cam: camera_view(self.env, cam, spec.size, self.objects, spec.rgb)
+            cam: self._observed_view(cam)
+            or camera_view(self.env, cam, spec.size, self.objects, spec.rgb)
             for cam in spec.cameras
         }
         for cam, view in views.items():
             if not np.isfinite(view.depth).all():
                 raise ValueError(f"camera {cam}: the rendered depth is not finite")
         return Frame(views=views, objects=self.objects)
+
+    def _observed_view(self, camera: str):
+        """The view the env already rendered for its own observation this step (RGB if the
+        spec needs it, depth, per-geom segmentation at the spec's size), or None."""
+        env, spec = self.env, self.view_spec
+        if not getattr(env, "use_camera_obs", False) or camera not in env.camera_names:
+            return None
+        k = env.camera_names.index(camera)
+        segmentations = env.camera_segmentations[k] or []
+        if (
+            (env.camera_heights[k], env.camera_widths[k]) != (spec.size, spec.size)
+            or not env.camera_depths[k]
+            or "element" not in segmentations
+        ):
+            return None
+        from robosuite import macros
+        from robosuite.utils.camera_utils import (
+            get_camera_extrinsic_matrix,
+            get_camera_intrinsic_matrix,
+            get_real_depth_map,
+        )
+
+        from neupro_gym.envs import scene_objects
+        from neupro_gym.envs.rendering import object_segmentation
+        from neupro_gym.perception.frames import CameraView
+
+        flip = slice(None, None, -1) if macros.IMAGE_CONVENTION == "opengl" else slice(None)
+        observed = env._observables
+        depth = get_real_depth_map(env.sim, observed[f"{camera}_depth"].obs[..., 0])[flip]
+        geom_ids = observed[f"{camera}_segmentation_element"].obs[..., 0][flip]
+        registry = scene_objects(env)
+        labels = object_segmentation(
+            np.ascontiguousarray(geom_ids, dtype=np.int32),
+            [registry[name].geom_ids for name in self.objects],
+        )
+        rgb = observed[f"{camera}_image"].obs[flip] if spec.rgb else None
+        return CameraView(
+            depth=np.ascontiguousarray(depth, dtype=np.float32),
+            labels=labels,
+            rgb=None if rgb is None else np.ascontiguousarray(rgb, dtype=np.uint8),
+            intrinsics=get_camera_intrinsic_matrix(env.sim, camera, spec.size, spec.size),
+            extrinsics=get_camera_extrinsic_matrix(env.sim, camera),
+        )
