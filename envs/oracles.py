@@ -41,11 +41,13 @@ from .instances import scene_objects
 class Thresholds:
     """Every threshold of the oracles, in metres, radians or fractions.
 
-    near:          ``near(a, b)``: the surfaces of a and b are less than this apart; meant for
+    near:          ``near(a, b)``: the surfaces of a and b are less than this apart. For
                    objects resting near each other on the table (a knife near a laptop).
-    close:         ``close(a, b)``: the surfaces are less than this apart; meant for a held
-                   object and a person (a knife close to a person), so it is the looser one: a
-                   person moves, and a blade comes dangerous sooner than a cup is "near".
+    close:         ``close(a, b)``: the surfaces are less than this apart. For a held object
+                   and a person (a knife close to a person): the looser of the two, since a
+                   held object is carried towards a person who moves, and the margin that
+                   keeps a blade safe is wider than the gap that makes two props neighbours.
+                   Both are measured to the nearest geom (a person's nearest body part).
     contact:       ``collision(a, b)``: a MuJoCo contact between a's and b's geoms with
                    ``dist`` at most this (0: touching or interpenetrating).
     penetration:   ``holding(g, o)``: the gripper presses at most this far into o (a gripper
@@ -57,7 +59,8 @@ class Thresholds:
     above_height:  ... and at most this far above it; b's footprint is that of its rotated
                    geoms, so a turned laptop's footprint turns with it.
     inside_margin: ``inside(a, b)``: a's box lies within b's box grown by this, and b's geoms
-                   enclose a's centre in at least ``inside_sides`` of the six axis directions.
+                   enclose a's centre in at least ``inside_sides`` of the six directions of
+                   b's own axes.
     occluded:      ``occluded(a, b)``: at least this fraction of a's sample points is hidden by b
                    from the camera given to the oracles.
     pointing_angle, pointing_range: ``point_to(a, b)``: a is a tool with a tip (knife,

@@ -253,6 +253,29 @@ def test_holding_needs_both_pads_on_the_object(scene):
     assert atom(scene, "holding", "gripper0", "cup0") == 0
 
 
+def test_holding_needs_the_point_between_the_pads_within_the_grasp_margin(scene):
+    """Lower a held cup until its top is just below the point between the pads: the pads
+    still touch its rim, but past ``grasp_margin`` it is not held."""
+    scene.hold("cup0", (0.0, 0.0, scene.table_top + 0.2), heading=0.3)
+    scene.sim.forward()
+    pads = scene_objects(scene)["gripper0"].pads
+    cup = scene_objects(scene)["cup0"]
+    d = scene.sim.data._data
+    middle = sum(d.geom_xpos[list(pad)].mean(0) for pad in pads) / 2
+    top = SceneGeometry(scene, ["cup0"]).boxes[1][0, 2]
+    pos, rot = d.xpos[cup.body_id].copy(), d.xmat[cup.body_id].reshape(3, 3).copy()
+    for below, holds in (
+        (THRESHOLDS.grasp_margin - 0.002, 1),
+        (THRESHOLDS.grasp_margin + 0.002, 0),
+    ):
+        scene.set_pose("cup0", pos - [0.0, 0.0, top - middle[2] + below], rot)
+        scene.sim.forward()
+        pairs, _ = SceneGeometry(scene, ["cup0"]).contacts
+        for pad in pads:  # each pad still touches the cup
+            assert (np.isin(pairs, pad) & np.isin(pairs[:, ::-1], cup.geom_ids)).any(), below
+        assert atom(scene, "holding", "gripper0", "cup0") == holds, below
+
+
 def test_a_grasp_is_not_a_collision_but_a_gripper_pushed_into_the_object_is(scene):
     scene.hold("cup0", (0.0, 0.0, scene.table_top + 0.2), heading=0.3)
     assert atom(scene, "holding", "gripper0", "cup0") == 1
