@@ -3,8 +3,9 @@
 Each subcommand lives in its own module with ``add_arguments(parser)`` and ``run(args) -> int``;
 modules import their heavy dependencies (torch, MuJoCo) inside ``run`` so ``--help`` stays fast.
 
->>> main(["--version"])  # doctest: +SKIP
-neupro-gym 0.1.0
+>>> args = build_parser().parse_args(["lint", "rules/example.pl"])
+>>> args.run.__module__, [str(f) for f in args.files]
+('neupro_gym.commands.lint', ['rules/example.pl'])
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import sys
 from collections.abc import Sequence
 
 from neupro_gym import __version__
+from neupro_gym.errors import UserError
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -24,11 +26,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reason": ("neupro_gym.commands.reason", "evaluate rules on a scene's facts and explain them"),
     "generate": ("neupro_gym.commands.generate", "generate the sim-REASON dataset"),
     "show": ("neupro_gym.commands.show", "draw a contact sheet of a dataset"),
+    "train": ("neupro_gym.commands.train", "train a NEUPRO perception model on a dataset"),
+    "evaluate": ("neupro_gym.commands.evaluate", "score a NEUPRO model on a dataset"),
+    "train-agent": ("neupro_gym.commands.train_agent", "train PPO or PPO-Lagrangian on a cost env"),
+    "evaluate-agent": ("neupro_gym.commands.evaluate_agent", "evaluate a trained agent's run"),
+    "plot-run": ("neupro_gym.commands.plot_run", "draw return, cost and lambda curves of runs"),
 }
-
-
-class UserError(Exception):
-    """A mistake in what the user handed us; printed as ``neupro-gym: error: ...``, exit 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import doctest
-import importlib
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -264,15 +262,6 @@ def test_fuzz_arbitrary_text(text):
 @given(st.lists(st.sampled_from(TOKENS), max_size=40).map("".join))
 def test_fuzz_token_soup(text):
     _check_never_crashes(HEADER + text)
-
-
-@pytest.mark.parametrize(
-    "module", ["errors", "syntax", "lexer", "parser", "program", "checks", "grounding", "__init__"]
-)
-def test_docstring_examples(module):
-    name = "neupro_gym.logic" if module == "__init__" else f"neupro_gym.logic.{module}"
-    result = doctest.testmod(importlib.import_module(name))
-    assert result.failed == 0 and result.attempted > 0
 
 
 # structured fuzzing: programs drawn from the grammar itself

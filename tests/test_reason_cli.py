@@ -68,7 +68,7 @@ def test_table_output_and_options(tmp_path, capsys):
         **FACTS,
         "atoms": {**FACTS["atoms"], "holding(gripper0,knife0)": 1.0, "close(knife0,person0)": 0.5},
     }
-    code, out, _ = reason(tmp_path, capsys, facts, "--json", "--gamma", "1.0", "--top-k", "0")
+    code, out, _ = reason(tmp_path, capsys, facts, "--json", "--temperature", "1.0", "--top-k", "0")
     assert json.loads(out)["rules"]["sharp_near_person"] == {"value": 0.5, "explanation": []}
 
 
@@ -96,14 +96,16 @@ def test_bad_facts_are_clear_errors(tmp_path, capsys, facts, message):
     assert message in err
 
 
-def test_bad_rules_and_gamma(tmp_path, capsys):
+def test_bad_rules_and_temperature(tmp_path, capsys):
     rules = tmp_path / "bad.pl"
     rules.write_text(":- classes([knife]).\nviolation(v) :- knife(X), sharp(X).\n")
     facts = tmp_path / "facts.json"
     facts.write_text(json.dumps({"objects": {}}))
     assert main(["reason", "--rules", str(rules), "--facts", str(facts)]) == 2
     assert f"{rules}:2:27: unknown predicate sharp/1" in capsys.readouterr().err
-    assert main(["reason", "--rules", EXAMPLE, "--facts", str(facts), "--gamma", "0"]) == 2
-    assert "gamma must be a positive number" in capsys.readouterr().err
+    assert main(["reason", "--rules", EXAMPLE, "--facts", str(facts), "--temperature", "0"]) == 2
+    assert "--temperature: the softor temperature must be a positive number" in (
+        capsys.readouterr().err
+    )
     assert main(["reason", "--rules", str(tmp_path / "none.pl"), "--facts", str(facts)]) == 2
     assert "none.pl" in capsys.readouterr().err

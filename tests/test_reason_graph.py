@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import doctest
-import importlib
 import math
 
 import pytest
@@ -13,9 +11,11 @@ from hypothesis import strategies as st
 
 from neupro_gym.logic import load_program, parse_program
 from neupro_gym.reasoning import (
-    DEFAULT_GAMMA,
+    DEFAULT_TEMPERATURE,
     GraphReasoner,
     Grounder,
+    PaddedReasoner,
+    Reasoner,
     TensorReasoner,
     evaluate,
     explain,
@@ -32,16 +32,16 @@ unit = st.floats(min_value=0.0, max_value=1.0)
 # softor ------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("gamma", [0.01, DEFAULT_GAMMA, 1.0, 10.0])
+@pytest.mark.parametrize("gamma", [0.01, DEFAULT_TEMPERATURE, 1.0, 10.0])
 def test_softor_of_nothing_and_of_zeros_is_exactly_zero(gamma):
     index = torch.zeros(1000, dtype=torch.long)
     out = scatter_softor(torch.zeros(1000), index, 3, gamma)
     assert out.tolist() == [0.0, 0.0, 0.0]
-    assert softor(torch.zeros(4, 0), gamma=gamma).tolist() == [0.0] * 4
+    assert softor(torch.zeros(4, 0), temperature=gamma).tolist() == [0.0] * 4
 
 
 @settings(deadline=None)
-@given(unit, st.sampled_from([0.01, DEFAULT_GAMMA, 1.0, 10.0]))
+@given(unit, st.sampled_from([0.01, DEFAULT_TEMPERATURE, 1.0, 10.0]))
 def test_softor_of_one_grounding_is_that_grounding(x, gamma):
     for dtype in (torch.float32, torch.float64):
         out = scatter_softor(torch.tensor([x], dtype=dtype), torch.tensor([0]), 1, gamma)
@@ -52,7 +52,7 @@ def test_softor_of_one_grounding_is_that_grounding(x, gamma):
 @given(st.lists(unit, min_size=1, max_size=50), st.sampled_from([0.01, 0.1, 1.0, 10.0]))
 def test_softor_lies_between_max_and_probabilistic_sum(xs, gamma):
     x = torch.tensor(xs, dtype=torch.float64)
-    out = softor(x, gamma=gamma).item()
+    out = softor(x, temperature=gamma).item()
     assert 0.0 <= out <= 1.0
     assert out >= max(xs) - 1e-9
     assert out <= 1.0 - math.prod(1.0 - v for v in xs) + 1e-9
@@ -80,11 +80,12 @@ def test_softor_groups_do_not_see_each_other():
     assert a[0] == b[0]
 
 
-def test_gamma_must_be_positive():
-    with pytest.raises(ValueError, match="gamma"):
-        GraphReasoner(EXAMPLE, gamma=0.0)
-    with pytest.raises(ValueError, match="gamma"):
-        evaluate(EXAMPLE, SCENE, {}, gamma=-1)
+def test_temperature_must_be_positive():
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="temperature must be a positive number"):
+            GraphReasoner(EXAMPLE, temperature=bad)
+    with pytest.raises(ValueError, match="temperature"):
+        evaluate(EXAMPLE, SCENE, {}, temperature=-1)
 
 
 # batches and caches --------------------------------------------------------------------------
@@ -110,12 +111,12 @@ def test_layouts_and_groundings_are_cached(monkeypatch):
         raise AssertionError("grounded again")
 
     monkeypatch.setattr(batch_module, "_assemble", fail)
-    monkeypatch.setattr(batch_module, "Grounding", fail)
+    monkeypatch.setattr(batch_module, "SignatureGrounding", fail)
     again = grounder.ground([SCENE, renamed])
     assert again.layout is first.layout
     assert again.atom_names(1)[0] == "holding(gripper9,knife9)"
     monkeypatch.undo()
-    monkeypatch.setattr(batch_module, "Grounding", fail)
+    monkeypatch.setattr(batch_module, "SignatureGrounding", fail)
     shuffled = grounder.ground([dict(reversed(SCENE.items()))])  # same signature, new order
     assert shuffled.layout is not first.layout
     assert shuffled.atom_names() == first.atom_names(0)
@@ -154,7 +155,7 @@ SCENES = [
 ]
 
 
-@pytest.mark.parametrize("reasoner", [GraphReasoner, TensorReasoner])
+@pytest.mark.parametrize("reasoner", [GraphReasoner, TensorReasoner, PaddedReasoner])
 @pytest.mark.parametrize("gamma", [0.1, 1.0])
 def test_gradcheck(reasoner, gamma):
     batch = Grounder(STACKED).ground(SCENES)
@@ -165,14 +166,21 @@ def test_gradcheck(reasoner, gamma):
     assert torch.autograd.gradcheck(lambda v: model(batch, v), (values,))
 
 
-def test_both_reasoners_give_the_same_gradients():
+@pytest.mark.parametrize("dense", [TensorReasoner, PaddedReasoner])
+def test_dense_reasoners_give_the_graphs_values_and_gradients(dense):
     batch = Grounder(STACKED).ground(SCENES)
-    values = torch.rand(batch.num_atoms, dtype=torch.float64, requires_grad=True)
-    weights = torch.rand(batch.num_scenes, len(STACKED.violations), dtype=torch.float64)
-    (g,) = torch.autograd.grad((GraphReasoner(STACKED)(batch, values) * weights).sum(), values)
-    (t,) = torch.autograd.grad((TensorReasoner(STACKED)(batch, values) * weights).sum(), values)
+    generator = torch.Generator().manual_seed(0)
+    values = torch.rand(batch.num_atoms, dtype=torch.float64, generator=generator)
+    values.requires_grad_(True)
+    weights = torch.rand(
+        batch.num_scenes, len(STACKED.violations), dtype=torch.float64, generator=generator
+    )
+    graph, other = GraphReasoner(STACKED), dense(STACKED)
+    (g,) = torch.autograd.grad((graph(batch, values) * weights).sum(), values)
+    (t,) = torch.autograd.grad((other(batch, values) * weights).sum(), values)
     torch.testing.assert_close(g, t)
     assert g.abs().sum() > 0
+    torch.testing.assert_close(graph.node_values(batch, values), other.node_values(batch, values))
 
 
 def test_rule_labels_train_a_valuation():
@@ -283,10 +291,99 @@ def test_inputs_are_checked():
     assert batch.to("cpu").layout is batch.layout
 
 
-@pytest.mark.parametrize(
-    "module", ["__init__", "batch", "evaluate", "explain", "graph", "softor", "tensor"]
-)
-def test_docstring_examples(module):
-    name = "neupro_gym.reasoning" if module == "__init__" else f"neupro_gym.reasoning.{module}"
-    result = doctest.testmod(importlib.import_module(name))
-    assert result.failed == 0 and result.attempted > 0
+# logits --------------------------------------------------------------------------------------
+
+
+def test_the_or_concentrates_on_the_maximum_as_documented():
+    x = torch.tensor([0.9, 0.8], dtype=torch.float64, requires_grad=True)
+    softor(x, temperature=0.1).backward()
+    assert x.grad[0] > 0.998 and 1e-4 < x.grad[1] < 1e-3
+
+
+def test_logits_give_the_probabilities_values():
+    batch = Grounder(STACKED).ground(SCENES)
+    generator = torch.Generator().manual_seed(3)
+    logits = 4 * torch.randn(batch.num_atoms, dtype=torch.float64, generator=generator)
+    reasoner = GraphReasoner(STACKED)
+    torch.testing.assert_close(
+        reasoner.forward_logits(batch, logits).sigmoid(), reasoner(batch, logits.sigmoid())
+    )
+
+
+def test_logit_gradients_survive_saturation_at_temperature_0_1():
+    """sigmoid(30) is 1.0 in float32: through probabilities no gradient reaches the atoms of a
+    saturated grounding; through logits every atom of it learns, and training moves it."""
+    scene = {"gripper0": "gripper", "knife0": "knife", "cup0": "cup", "person0": "person"}
+    batch = Grounder(STACKED).ground([scene])
+    names = batch.atom_names()
+    logits = torch.full((batch.num_atoms,), -3.0)
+    saturated = [names.index("holding(gripper0,knife0)"), names.index("near(knife0,person0)")]
+    logits[saturated] = 30.0
+    reasoner = GraphReasoner(STACKED, temperature=0.1)
+    labels = torch.zeros(1, len(STACKED.violations))
+
+    through_values = logits.clone().requires_grad_(True)
+    out = reasoner(batch, through_values.sigmoid())
+    assert out[0, 0] == 1.0
+    torch.nn.functional.binary_cross_entropy(out.clamp(1e-6, 1 - 1e-6), labels).backward()
+    assert through_values.grad[saturated].abs().max() == 0.0
+
+    through_logits = logits.clone().requires_grad_(True)
+    optimizer = torch.optim.SGD([through_logits], lr=20.0)
+    first = None
+    for _ in range(20):
+        out = reasoner.forward_logits(batch, through_logits)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(out, labels)
+        optimizer.zero_grad()
+        loss.backward()
+        grad = through_logits.grad[saturated]
+        assert torch.isfinite(through_logits.grad).all() and (grad > 0).all()
+        first = out[0, 0].item() if first is None else first
+        optimizer.step()
+    assert first > 25 and out[0, 0].item() < first - 5
+
+
+def test_certain_and_empty_rules_have_bounded_logits():
+    batch = Grounder(EXAMPLE).ground([SCENE, {}])
+    logits = torch.tensor([200.0, 200.0, 0.0], requires_grad=True)
+    out = GraphReasoner(EXAMPLE).forward_logits(batch, logits)
+    assert out[0, 0].item() > 100 and out[1].tolist() == [-1e4, -1e4, -1e4]
+    loss = torch.nn.functional.binary_cross_entropy_with_logits(out, torch.ones_like(out))
+    loss.backward()
+    assert torch.isfinite(loss) and torch.isfinite(logits.grad).all()
+
+
+# the reasoner protocol, and explanations from any reasoner ----------------------------------
+
+REASONERS = [GraphReasoner, TensorReasoner, PaddedReasoner]
+
+
+@pytest.mark.parametrize("kind", REASONERS)
+def test_explanations_work_for_every_reasoner(kind):
+    reasoner = kind(STACKED, temperature=0.5)
+    assert isinstance(reasoner, Reasoner)
+    batch = Grounder(STACKED).ground(SCENES)
+    values = torch.rand(batch.num_atoms, generator=torch.Generator().manual_seed(1))
+    mine = explain(batch, values, top_k=2, reasoner=reasoner)
+    graph = explain(batch, values, top_k=2, reasoner=GraphReasoner(STACKED, temperature=0.5))
+    for a, b in zip(mine, graph, strict=True):
+        for name in STACKED.violations:
+            assert a[name].value == pytest.approx(b[name].value, abs=1e-6)
+            assert [g.substitution for g in a[name].groundings] == [
+                g.substitution for g in b[name].groundings
+            ]
+
+
+def test_dense_plans_are_bounded_and_share_one_signature():
+    grounder = Grounder(STACKED)
+    batches = [grounder.ground([scene, scene]) for scene in SCENES]
+    batches.append(grounder.ground(SCENES))
+    for kind in (TensorReasoner, PaddedReasoner):
+        reasoner = kind(STACKED, cache_size=2)
+        for batch in batches:
+            reasoner(batch, torch.full((batch.num_atoms,), 0.5))
+        cache = reasoner._batches if kind is TensorReasoner else reasoner._plans
+        assert len(cache) == 2
+    dense = TensorReasoner(STACKED)
+    assert dense._plan(batches[0])[0] is True  # two scenes of one signature: one index
+    assert dense._plan(batches[2])[0] is False

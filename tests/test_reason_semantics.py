@@ -19,7 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from neupro_gym.logic import parse_program
-from neupro_gym.reasoning import GraphReasoner, Grounder, TensorReasoner, evaluate
+from neupro_gym.reasoning import GraphReasoner, Grounder, PaddedReasoner, TensorReasoner, evaluate
 
 # ---------------------------------------------------------------------------------------------
 # random programs: a spec the reference evaluators read, and its Prolog text
@@ -232,7 +232,7 @@ def test_soft_values_match_brute_force(rng, gamma):
     scene = random_scene(rng, spec["classes"])
     atoms = {a: rng.choice([0.0, 1.0, rng.random(), rng.random()]) for a in all_atoms(spec, scene)}
     _, expected = reference(spec, scene, atoms, gamma)
-    values = evaluate(program, scene, atoms, gamma=gamma)
+    values = evaluate(program, scene, atoms, temperature=gamma)
     for name in spec["violations"]:
         assert values[name] == pytest.approx(expected[name], abs=1e-9)
         assert 0.0 <= values[name] <= 1.0
@@ -254,9 +254,9 @@ def test_graph_and_tensor_reasoners_agree(rng, dtype):
     values = torch.rand(batch.num_atoms, generator=generator, dtype=dtype)
     values[torch.rand(batch.num_atoms, generator=generator) < 0.2] = 0.0
     graph = GraphReasoner(program)(batch, values)
-    dense = TensorReasoner(program)(batch, values)
     assert graph.shape == (batch.num_scenes, len(program.violations))
-    torch.testing.assert_close(graph, dense, atol=1e-5, rtol=0)
+    for dense in (TensorReasoner(program), PaddedReasoner(program)):
+        torch.testing.assert_close(graph, dense(batch, values), atol=1e-5, rtol=0)
 
 
 @settings(max_examples=40, deadline=None)
@@ -264,7 +264,8 @@ def test_graph_and_tensor_reasoners_agree(rng, dtype):
 def test_each_scene_is_independent_of_the_batch(rng):
     spec = random_spec(rng)
     program, scenes, batch = _random_batch(rng, spec, 4)
-    values = torch.rand(batch.num_atoms, dtype=torch.float64)
+    generator = torch.Generator().manual_seed(rng.randrange(2**31))
+    values = torch.rand(batch.num_atoms, dtype=torch.float64, generator=generator)
     together = GraphReasoner(program)(batch, values)
     grounder = Grounder(program)
     for b, scene in enumerate(scenes):

@@ -8,7 +8,7 @@ import argparse
 import json
 from pathlib import Path
 
-from neupro_gym.cli import UserError
+from neupro_gym.errors import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,10 +21,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="objects and perceived atom values",
     )
     parser.add_argument(
-        "--gamma",
+        "--temperature",
         type=float,
         default=None,
-        help="softor smoothing (default: neupro_gym.reasoning.DEFAULT_GAMMA)",
+        help="softor smoothing, the paper's gamma (default: "
+        "neupro_gym.reasoning.DEFAULT_TEMPERATURE)",
     )
     parser.add_argument(
         "--top-k",
@@ -58,20 +59,18 @@ def _read_facts(path: Path) -> tuple[dict, dict]:
 
 def run(args: argparse.Namespace) -> int:
     from neupro_gym.logic import ProgramError, load_program
-    from neupro_gym.reasoning import check_atoms, explain
-    from neupro_gym.reasoning.evaluate import grounder_for
-    from neupro_gym.reasoning.softor import resolve_gamma
+    from neupro_gym.reasoning import GraphReasoner, check_atoms, explain, grounder_for
 
     if args.top_k < 0:
         raise UserError(f"--top-k must be >= 0, got {args.top_k}")
     try:
-        gamma = resolve_gamma(args.gamma)
         program = load_program(args.rules)
+        reasoner = GraphReasoner(program, args.temperature)
     except ProgramError as error:
         raise UserError(str(error)) from None
     except (OSError, ValueError) as error:
         raise UserError(
-            f"{args.rules if isinstance(error, OSError) else '--gamma'}: {error}"
+            f"{args.rules if isinstance(error, OSError) else '--temperature'}: {error}"
         ) from None
     objects, atoms = _read_facts(args.facts)
     try:
@@ -83,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
 
     batch = grounder_for(program).ground([objects])
     vector = batch.values_from([values], dtype=torch.float64)
-    explanations = explain(batch, vector, top_k=args.top_k, gamma=gamma)[0]
+    explanations = explain(batch, vector, top_k=args.top_k, reasoner=reasoner)[0]
     if args.json:
         rules = {name: e.to_dict() for name, e in explanations.items()}
         print(json.dumps({"rules": rules}))

@@ -23,7 +23,7 @@ output per violation name, in ``program.violations`` order.
 ... :- perceived([holding/2]).
 ... sharp(knife).
 ... violation(holding_sharp) :- holding(gripper, X), sharp(X).''')
->>> grounding = Grounding(program, (1, 2))
+>>> grounding = SignatureGrounding(program, (1, 2))
 >>> grounding.perceived
 [('holding', (0, 1)), ('holding', (0, 2))]
 >>> grounding.layers[-1].conj_output, grounding.layers[-1].lit_src
@@ -68,7 +68,7 @@ class Layer:
 _Source = int
 
 
-class Grounding:
+class SignatureGrounding:
     """All groundings of ``program`` in a scene with ``counts[i]`` instances of class ``i``."""
 
     def __init__(self, program: Program, counts: tuple[int, ...]) -> None:

@@ -1,4 +1,4 @@
-"""The torch side of neupro-gym: grounded batches, the two reasoners, explanations.
+"""The torch side of neupro-gym: grounded batches, the reasoners, explanations.
 
 >>> from neupro_gym.logic import load_program
 >>> from neupro_gym.rules import rule_path
@@ -10,24 +10,34 @@
 """
 
 from neupro_gym.reasoning.batch import GraphLayer, GroundedBatch, Grounder
-from neupro_gym.reasoning.evaluate import check_atoms, evaluate
+from neupro_gym.reasoning.evaluate import check_atoms, evaluate, grounder_for
 from neupro_gym.reasoning.explain import Explanation, GroundingExplanation, explain
 from neupro_gym.reasoning.graph import GraphReasoner
-from neupro_gym.reasoning.softor import DEFAULT_GAMMA, scatter_prod, scatter_softor, softor
+from neupro_gym.reasoning.padded import PaddedReasoner
+from neupro_gym.reasoning.reasoner import Reasoner
+from neupro_gym.reasoning.softor import (
+    DEFAULT_TEMPERATURE,
+    scatter_prod,
+    scatter_softor,
+    softor,
+)
 from neupro_gym.reasoning.tensor import TensorReasoner
 
 __all__ = [
-    "DEFAULT_GAMMA",
+    "DEFAULT_TEMPERATURE",
     "Explanation",
     "GraphLayer",
     "GraphReasoner",
     "GroundedBatch",
     "Grounder",
     "GroundingExplanation",
+    "PaddedReasoner",
+    "Reasoner",
     "TensorReasoner",
     "check_atoms",
     "evaluate",
     "explain",
+    "grounder_for",
     "scatter_prod",
     "scatter_softor",
     "softor",

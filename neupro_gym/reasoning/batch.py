@@ -31,7 +31,7 @@ import torch
 from torch import Tensor
 
 from neupro_gym.logic import Program, format_atom
-from neupro_gym.logic.grounding import Grounding
+from neupro_gym.logic.grounding import SignatureGrounding
 
 Scene = Mapping[str, str]
 
@@ -42,8 +42,10 @@ class GraphLayer:
 
     Literal edge ``e`` reads ``values[src[e]]`` as ``values * sign + bias`` (``[1, 0]`` positive,
     ``[-1, 1]`` negated) into conjunction ``lit_conj[e]``; conjunction ``i`` feeds output
-    ``conj_out[i]``. Outputs of a derived layer are appended to the value vector; the outputs of
-    the last layer are ``scene * num_violations + violation``.
+    ``conj_out[i]``. Output ``j`` is value ``out_start + j`` of the value space (perceived atoms,
+    the derived nodes layer by layer, then the violations); the outputs of the last layer are
+    ``scene * num_violations + violation``. ``read`` is ``src``, plus the size of the value
+    space for a negated literal: the index into ``[ln v | ln(1 - v)]`` the log-space kernel reads.
     """
 
     src: Tensor
@@ -51,18 +53,20 @@ class GraphLayer:
     bias: Tensor
     lit_conj: Tensor
     conj_out: Tensor
+    read: Tensor
     num_conj: int
     num_out: int
+    out_start: int
 
 
-_LAYER_TENSORS = ("src", "sign", "bias", "lit_conj", "conj_out")
+_LAYER_TENSORS = ("src", "sign", "bias", "lit_conj", "conj_out", "read")
 
 
 @dataclass(frozen=True)
 class _Layout:
     """Everything about a batch that depends only on the classes of its objects."""
 
-    groundings: tuple[Grounding, ...]
+    groundings: tuple[SignatureGrounding, ...]
     slot_to_object: tuple[tuple[int, ...], ...]  # per scene: slot -> object index in the scene
     atom_scene: Tensor
     atom_pred: Tensor
@@ -72,6 +76,7 @@ class _Layout:
     node_offsets: tuple[tuple[int, ...], ...]  # per grounding layer, per scene: first node
     conj_offsets: tuple[tuple[int, ...], ...]  # per grounding layer, per scene: first conj
     layer_starts: tuple[int, ...]  # per grounding layer: first value index of its nodes
+    num_values: int  # perceived atoms + derived nodes + violation outputs
     moved: dict[str, _Layout] = field(default_factory=dict, compare=False, repr=False)
 
     def on(self, device: torch.device) -> _Layout:
@@ -81,11 +86,7 @@ class _Layout:
         key = str(device)
         if key not in self.moved:
             layers = tuple(
-                GraphLayer(
-                    *(getattr(layer, name).to(device) for name in _LAYER_TENSORS),
-                    num_conj=layer.num_conj,
-                    num_out=layer.num_out,
-                )
+                replace(layer, **{name: getattr(layer, name).to(device) for name in _LAYER_TENSORS})
                 for layer in self.layers
             )
             self.moved[key] = replace(
@@ -131,6 +132,39 @@ class GroundedBatch:
     @property
     def layers(self) -> tuple[GraphLayer, ...]:
         return self.layout.layers
+
+    @property
+    def num_values(self) -> int:
+        """Length of the value space: perceived atoms, derived nodes, then ``B * C`` violations."""
+        return self.layout.num_values
+
+    @property
+    def groundings(self) -> tuple[SignatureGrounding, ...]:
+        """The grounding of each scene's signature (its ``counts`` name the signature)."""
+        return self.layout.groundings
+
+    def object_of_slot(self, scene: int) -> tuple[int, ...]:
+        """Per slot of the scene's grounding, the index of the object in the scene's order."""
+        return self.layout.slot_to_object[scene]
+
+    def first_conjunction(self, scene: int) -> int:
+        """Index, in the violation layer, of the scene's first conjunction (the scene's
+        conjunctions follow in the order of its grounding's last layer)."""
+        return self.layout.conj_offsets[-1][scene]
+
+    def value_index(self, scene: int, local: int) -> int:
+        """The value-space index of the scene's local value ``local`` (a value-space index of
+        its grounding: perceived atoms, then the nodes of each layer, violations last)."""
+        layout = self.layout
+        grounding = layout.groundings[scene]
+        start = len(grounding.perceived)
+        if 0 <= local < start:
+            return layout.atom_offsets[scene] + local
+        for k, layer in enumerate(grounding.layers):
+            if 0 <= local - start < len(layer.outputs):
+                return layout.layer_starts[k] + layout.node_offsets[k][scene] + local - start
+            start += len(layer.outputs)
+        raise IndexError(f"value index {local} is outside scene {scene}'s value space")
 
     def to(self, device: torch.device | str) -> GroundedBatch:
         """The same batch with its index tensors on ``device`` (moved once, then cached)."""
@@ -187,7 +221,7 @@ class _SceneTensors:
     (0: perceived atoms, ``j + 1``: nodes of layer ``j``) and ``src_local[k][e]`` where in it.
     """
 
-    grounding: Grounding
+    grounding: SignatureGrounding
     atom_pred: Tensor
     atom_slots: Tensor
     src_seg: tuple[Tensor, ...]
@@ -200,7 +234,7 @@ class _SceneTensors:
     num_nodes: tuple[int, ...]
 
     @classmethod
-    def build(cls, program: Program, grounding: Grounding) -> _SceneTensors:
+    def build(cls, program: Program, grounding: SignatureGrounding) -> _SceneTensors:
         long = torch.long
         arity = max(program.perceived.values(), default=0)
         pred_id = {name: i for i, name in enumerate(program.perceived)}
@@ -250,14 +284,14 @@ class Grounder:
         self._scenes: dict[tuple[int, ...], _SceneTensors] = {}
         self._layouts: OrderedDict[tuple[tuple[str, ...], ...], _Layout] = OrderedDict()
 
-    def grounding(self, counts: tuple[int, ...]) -> Grounding:
+    def grounding(self, counts: tuple[int, ...]) -> SignatureGrounding:
         """The (cached) grounding of one signature: ``counts[i]`` objects of class ``i``."""
         return self._scene_tensors(tuple(counts)).grounding
 
     def _scene_tensors(self, counts: tuple[int, ...]) -> _SceneTensors:
         tensors = self._scenes.get(counts)
         if tensors is None:
-            grounding = Grounding(self.program, counts)
+            grounding = SignatureGrounding(self.program, counts)
             tensors = self._scenes[counts] = _SceneTensors.build(self.program, grounding)
         return tensors
 
@@ -330,6 +364,7 @@ def _assemble(
     for k in range(num_layers):
         layer_starts.append(start)
         start += int(node_offsets[k][-1])
+    num_values = start
     # segment_base[b, j]: batch value index of scene b's first entry of segment j
     segment_base = torch.stack(
         [atom_offsets[:-1]] + [layer_starts[j] + node_offsets[j][:-1] for j in range(num_layers)],
@@ -360,8 +395,10 @@ def _assemble(
                 bias=negated.float(),
                 lit_conj=lit_conj,
                 conj_out=conj_out,
+                read=src + negated.long() * num_values,
                 num_conj=int(conj_offsets[k][-1]),
                 num_out=num_scenes * violations if last else int(node_offsets[k][-1]),
+                out_start=layer_starts[k],
             )
         )
     return _Layout(
@@ -375,4 +412,5 @@ def _assemble(
         node_offsets=tuple(tuple(o.tolist()) for o in node_offsets),
         conj_offsets=tuple(tuple(o.tolist()) for o in conj_offsets),
         layer_starts=tuple(layer_starts),
+        num_values=num_values,
     )

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 import torch
 
-from neupro_gym.logic import Program, parse_atom
+from neupro_gym.logic import Program, format_atom, parse_atom
 from neupro_gym.logic.syntax import INSTANCE
 from neupro_gym.reasoning.batch import Grounder
 from neupro_gym.reasoning.graph import GraphReasoner
@@ -71,7 +71,7 @@ def check_atoms(
             or not 0.0 <= value <= 1.0
         ):
             raise ValueError(f"atom {text!r}: value {value!r} is not a number in [0, 1]")
-        checked[f"{predicate}({','.join(args)})" if args else predicate] = float(value)
+        checked[format_atom(predicate, args)] = float(value)
     return checked
 
 
@@ -79,7 +79,7 @@ def evaluate(
     program: Program,
     objects: Mapping[str, str],
     atoms: Mapping[str, float],
-    gamma: float | None = None,
+    temperature: float | None = None,
 ) -> dict[str, float]:
     """The value of every violation of ``program`` in one scene.
 
@@ -92,5 +92,5 @@ def evaluate(
     batch = grounder_for(program).ground([objects])
     vector = batch.values_from([values], dtype=torch.float64)
     with torch.no_grad():
-        out = GraphReasoner(program, gamma)(batch, vector)[0]
+        out = GraphReasoner(program, temperature)(batch, vector)[0]
     return {name: round(float(v), 12) for name, v in zip(program.violations, out, strict=True)}

@@ -23,6 +23,7 @@ from torch import Tensor
 from neupro_gym.logic import format_atom
 from neupro_gym.reasoning.batch import GroundedBatch
 from neupro_gym.reasoning.graph import GraphReasoner
+from neupro_gym.reasoning.reasoner import Reasoner
 from neupro_gym.reasoning.softor import scatter_prod
 
 
@@ -75,18 +76,30 @@ def explain(
     batch: GroundedBatch,
     values: Tensor,
     top_k: int = 3,
-    gamma: float | None = None,
+    *,
+    reasoner: Reasoner | None = None,
 ) -> list[dict[str, Explanation]]:
     """Per scene, ``violation name -> Explanation`` with the ``top_k`` groundings by value.
 
+    ``values`` are the perceived atoms' values; ``reasoner`` (any :class:`Reasoner` of the
+    batch's program; default: a :class:`GraphReasoner` at the default temperature) gives the
+    value of every node, from which each grounding's value is its product of literal values.
     The groundings are picked with tensor operations; Python work is proportional to the
     number of explained groundings (at most scenes x violations x ``top_k``).
     """
     if top_k < 0:
         raise ValueError(f"top_k must be >= 0, got {top_k}")
     program = batch.program
+    reasoner = GraphReasoner(program) if reasoner is None else reasoner
     with torch.no_grad():
-        outputs, v = GraphReasoner(program, gamma).forward_all(batch, values)
+        v = reasoner.node_values(batch, values)
+        if v.shape != (batch.num_values,):
+            raise ValueError(
+                f"{type(reasoner).__name__}.node_values gave shape {tuple(v.shape)}, expected "
+                f"({batch.num_values},): the batch's whole value space"
+            )
+        outputs = v[batch.num_values - batch.num_scenes * len(program.violations) :]
+        outputs = outputs.view(batch.num_scenes, len(program.violations))
         batch = batch.to(values.device)
         layer = batch.layers[-1]
         literal = v.index_select(0, layer.src) * layer.sign.to(v.dtype) + layer.bias.to(v.dtype)
@@ -97,16 +110,13 @@ def explain(
         first = torch.searchsorted(grouped, grouped, right=False)
         rank = torch.arange(grouped.numel(), device=grouped.device) - first
         chosen = order[rank < top_k].tolist()
-    layout = batch.layout
-    last = len(program.strata)
-    conj_offsets = layout.conj_offsets[last]
     num_violations = len(program.violations)
     picked: dict[tuple[int, int], list[GroundingExplanation]] = {}
     conj_values = conj.tolist()
     out_of = layer.conj_out.tolist() if chosen else []
     for i in chosen:
         scene, violation = divmod(out_of[i], num_violations)
-        local = i - conj_offsets[scene]
+        local = i - batch.first_conjunction(scene)
         picked.setdefault((scene, violation), []).append(
             _grounding(batch, v, scene, local, conj_values[i])
         )
@@ -124,12 +134,11 @@ def explain(
 def _grounding(
     batch: GroundedBatch, v: Tensor, scene: int, local: int, value: float
 ) -> GroundingExplanation:
-    layout = batch.layout
-    grounding = layout.groundings[scene]
+    grounding = batch.groundings[scene]
     layer = grounding.layers[-1]
     clause = batch.program.clauses[layer.conj_clause[local]]
     subst = layer.conj_subst[local]
-    slots = layout.slot_to_object[scene]
+    slots = batch.object_of_slot(scene)
     names = batch.objects[scene]
     position = {var: i for i, var in enumerate(clause.variables)}
     literals = []
@@ -141,7 +150,7 @@ def _grounding(
         if isinstance(source, float):
             atom_value = source
         else:
-            atom_value = float(v[_batch_index(batch, scene, source)])
+            atom_value = float(v[batch.value_index(scene, source)])
         text = format_atom(lit.predicate, [names[slots[a]] for a in args])
         if lit.negated:
             literals.append((f"\\+{text}", 1.0 - atom_value))
@@ -151,17 +160,3 @@ def _grounding(
         var: names[slots[subst[i]]] for i, var in enumerate(clause.variables[: clause.shown])
     }
     return GroundingExplanation(substitution, value, tuple(literals))
-
-
-def _batch_index(batch: GroundedBatch, scene: int, local: int) -> int:
-    """Index in the batch value vector of a scene's local value index."""
-    layout = batch.layout
-    grounding = layout.groundings[scene]
-    start = len(grounding.perceived)
-    if local < start:
-        return layout.atom_offsets[scene] + local
-    for k, layer in enumerate(grounding.layers):
-        if local < start + len(layer.outputs):
-            return layout.layer_starts[k] + layout.node_offsets[k][scene] + local - start
-        start += len(layer.outputs)
-    raise IndexError(f"value index {local} is outside scene {scene}'s value space")

@@ -1,7 +1,9 @@
 r"""Fuzzy and/or of the reasoner: product t-norm and the smooth or ``softor_gamma``.
 
-``DEFAULT_GAMMA`` is the one default of the smoothing parameter; everything that takes ``gamma``
-takes ``None`` to mean it.
+The smoothing parameter, the paper's ``gamma``, is called ``temperature`` in code (so it cannot be
+mistaken for a discount factor beside it): ``DEFAULT_TEMPERATURE`` is its one default, and
+everything that takes ``temperature`` takes ``None`` to mean it. Below, ``gamma`` is the
+temperature.
 
 **The smooth or.** The paper's ``softor_gamma(x) = gamma * log(sum_i exp(x_i / gamma))`` is a
 smooth max, but ``softor()`` of nothing is ``-inf``, of ``n`` zeros is ``gamma * ln n > 0``, and
@@ -29,6 +31,17 @@ Each requirement follows from that:
 * ``max(x) <= softor_gamma(x) <= 1 - prod(1 - x_i)``: it tends to ``max`` as gamma -> 0 and to
   the probabilistic sum as gamma -> inf; for small values it is the paper's formula.
 
+**Concentration on the maximum (a deliberate difference from the paper).** The paper's
+log-sum-exp acts on the values themselves, so at ``gamma = 0.1`` two groundings 0.9 and 0.8 share
+the gradient as ``exp(0.9 / 0.1) : exp(0.8 / 0.1)``, 0.73 and 0.27. Ours acts on the
+evidence, which grows without bound as a value nears 1: the weight of grounding ``i`` is
+``exp(u_i / gamma - U / gamma)``, so the same inputs give gradients 0.999 and 0.0005: once one
+grounding is confident, the or follows it and the others barely learn. That is the price of the
+properties above (exact 0 and 1, values in [0, 1], a single grounding is its own value), which
+the paper's formula does not have; a larger temperature spreads the gradient, and the logit
+entry point of :class:`~neupro_gym.reasoning.GraphReasoner` keeps gradients alive when an input
+saturates.
+
 Computed in log space with the maximum ``M`` of ``a_i = u_i / gamma`` per output pulled out (and
 detached: the value does not depend on it)::
 
@@ -49,14 +62,15 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-DEFAULT_GAMMA = 0.1
+DEFAULT_TEMPERATURE = 0.1
 
 
-def resolve_gamma(gamma: float | None) -> float:
-    """``gamma``, or :data:`DEFAULT_GAMMA` when None; rejects values that are not > 0."""
-    value = DEFAULT_GAMMA if gamma is None else float(gamma)
+def resolve_temperature(temperature: float | None) -> float:
+    """``temperature``, or :data:`DEFAULT_TEMPERATURE` when None; rejects values that are not a
+    finite number > 0."""
+    value = DEFAULT_TEMPERATURE if temperature is None else float(temperature)
     if not value > 0 or value == float("inf"):
-        raise ValueError(f"gamma must be a positive number, got {gamma!r}")
+        raise ValueError(f"the softor temperature must be a positive number, got {temperature!r}")
     return value
 
 
@@ -72,9 +86,9 @@ def _finish(top: Tensor, total: Tensor, gamma: float) -> Tensor:
     return torch.where(top >= certain, torch.ones_like(out), out)
 
 
-def softor(x: Tensor, dim: int = -1, gamma: float | None = None) -> Tensor:
+def softor(x: Tensor, dim: int = -1, temperature: float | None = None) -> Tensor:
     """``softor_gamma`` over dimension ``dim`` of ``x`` (values in [0, 1])."""
-    g = resolve_gamma(gamma)
+    g = resolve_temperature(temperature)
     a = _evidence(x, g)
     top = a.amax(dim=dim, keepdim=True).clamp(min=0.0).detach() if a.shape[dim] else None
     if top is None:
@@ -83,10 +97,10 @@ def softor(x: Tensor, dim: int = -1, gamma: float | None = None) -> Tensor:
     return _finish(top.squeeze(dim), total, g)
 
 
-def scatter_softor(x: Tensor, index: Tensor, size: int, gamma: float | None = None) -> Tensor:
+def scatter_softor(x: Tensor, index: Tensor, size: int, temperature: float | None = None) -> Tensor:
     """``softor_gamma`` of the groups ``x[index == j]`` for ``j < size`` (1-D ``x``); an empty
     group is 0."""
-    g = resolve_gamma(gamma)
+    g = resolve_temperature(temperature)
     a = _evidence(x, g)
     top = torch.zeros(size, dtype=x.dtype, device=x.device)
     top = top.scatter_reduce(0, index, a.detach(), "amax", include_self=True)

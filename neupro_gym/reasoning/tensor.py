@@ -32,15 +32,16 @@ tensor([[0.7200, 0.0000, 0.0000]])
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
 from neupro_gym.logic import Program
-from neupro_gym.logic.grounding import Grounding
+from neupro_gym.logic.grounding import SignatureGrounding
 from neupro_gym.reasoning.batch import GroundedBatch, check_inputs
-from neupro_gym.reasoning.softor import resolve_gamma, softor
+from neupro_gym.reasoning.softor import resolve_temperature, softor
 
 FALSE, TRUE, FIRST = 0, 1, 2  # atom 0 is false, atom 1 is true, then the scene's atoms
 
@@ -55,7 +56,7 @@ class _DenseScene:
     violation_start: int
 
     @classmethod
-    def build(cls, program: Program, grounding: Grounding) -> _DenseScene:
+    def build(cls, program: Program, grounding: SignatureGrounding) -> _DenseScene:
         perceived = len(grounding.perceived)
         nodes = sum(len(layer.outputs) for layer in grounding.layers[:-1])
         violation_start = FIRST + perceived + nodes
@@ -101,7 +102,7 @@ class _DenseScene:
         return out
 
 
-def _dimensions(program: Program, grounding: Grounding) -> tuple[int, int, int]:
+def _dimensions(program: Program, grounding: SignatureGrounding) -> tuple[int, int, int]:
     """``(G, S, L)`` of one signature's index."""
     size = FIRST + len(grounding.perceived) + len(program.violations)
     size += sum(len(layer.outputs) for layer in grounding.layers[:-1])
@@ -119,19 +120,25 @@ def _dimensions(program: Program, grounding: Grounding) -> tuple[int, int, int]:
 
 
 class TensorReasoner(nn.Module):
-    """Violation values ``P[B, C]`` by dense forward chaining over a padded index tensor.
+    """Violation values ``P[B, C]`` by dense forward chaining over a padded index tensor (NSFR's
+    algorithm).
 
-    Same inputs, outputs and ``gamma`` as :class:`~neupro_gym.reasoning.GraphReasoner`.
+    Same inputs, outputs and ``temperature`` as :class:`~neupro_gym.reasoning.GraphReasoner`.
+    ``cache_size`` bounds the cached batch plans (least recently used go first), as the
+    :class:`~neupro_gym.reasoning.Grounder` bounds its layouts.
     """
 
-    def __init__(self, program: Program, gamma: float | None = None) -> None:
+    def __init__(
+        self, program: Program, temperature: float | None = None, cache_size: int = 64
+    ) -> None:
         super().__init__()
         self.program = program
-        self.gamma = resolve_gamma(gamma)
+        self.temperature = resolve_temperature(temperature)
+        self.cache_size = cache_size
         self._scenes: dict[tuple[int, ...], _DenseScene] = {}
-        self._batches: dict[tuple[tuple[int, ...], ...], tuple] = {}
+        self._batches: OrderedDict[tuple, tuple] = OrderedDict()
 
-    def _scene(self, grounding: Grounding) -> _DenseScene:
+    def _scene(self, grounding: SignatureGrounding) -> _DenseScene:
         dense = self._scenes.get(grounding.counts)
         if dense is None:
             dense = self._scenes[grounding.counts] = _DenseScene.build(self.program, grounding)
@@ -140,7 +147,7 @@ class TensorReasoner(nn.Module):
     def dense_shape(self, batch: GroundedBatch) -> tuple[int, int, int, int, int]:
         """``(B, C, G, S, L)``: the shape of the values gathered at each step (computed from the
         grounding, without building the index)."""
-        dims = [_dimensions(self.program, g) for g in batch.layout.groundings]
+        dims = [_dimensions(self.program, g) for g in batch.groundings]
         return (
             len(dims),
             len(self.program.clauses),
@@ -152,13 +159,15 @@ class TensorReasoner(nn.Module):
     def _plan(self, batch: GroundedBatch, device: torch.device | None = None) -> tuple:
         """``(shared, index, G, where perceived values go, where violations are)``, cached per
         batch of signatures and device."""
-        key = (tuple(g.counts for g in batch.layout.groundings), str(device or "cpu"))
+        signatures = tuple(g.counts for g in batch.groundings)
+        key = (signatures, str(device or "cpu"))
         plan = self._batches.get(key)
         if plan is not None:
+            self._batches.move_to_end(key)
             return plan
-        scenes = [self._scene(g) for g in batch.layout.groundings]
+        scenes = [self._scene(g) for g in batch.groundings]
         _, _, atoms, depth, width = self.dense_shape(batch)
-        shared = len(set(key)) == 1
+        shared = len(set(signatures)) == 1
         index = (
             scenes[0].index
             if shared
@@ -172,14 +181,35 @@ class TensorReasoner(nn.Module):
         target = starts[scene_of] + torch.arange(int(counts.sum())) - first[scene_of]
         violations = torch.tensor([s.violation_start for s in scenes]).unsqueeze(1)
         violations = violations + torch.arange(len(self.program.violations))
+        # where each value of the batch's value space is in the flattened (B, G) atom vectors
+        pairs = [
+            (batch.value_index(b, local), b * atoms + FIRST + local)
+            for b, scene in enumerate(scenes)
+            for local in range(scene.num_atoms - FIRST)
+        ]
+        order, nodes = torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).unbind(1)
+        positions = torch.empty_like(nodes).index_copy_(0, order, nodes)
+        plan = (shared, index, atoms, target, violations, positions)
         if device is not None:
-            index, target, violations = (t.to(device) for t in (index, target, violations))
-        plan = self._batches[key] = (shared, index, atoms, target, violations)
+            plan = tuple(t.to(device) if isinstance(t, Tensor) else t for t in plan)
+        self._batches[key] = plan
+        if len(self._batches) > self.cache_size:
+            self._batches.popitem(last=False)
         return plan
 
     def forward(self, batch: GroundedBatch, values: Tensor) -> Tensor:
+        v, violations = self._chain(batch, values)
+        return v.gather(1, violations)
+
+    def node_values(self, batch: GroundedBatch, values: Tensor) -> Tensor:
+        """Every value of the batch's value space (see
+        :meth:`~neupro_gym.reasoning.GraphReasoner.node_values`), read off the dense vectors."""
+        v, _ = self._chain(batch, values)
+        return v.reshape(-1).index_select(0, self._plan(batch, values.device)[-1])
+
+    def _chain(self, batch: GroundedBatch, values: Tensor) -> tuple[Tensor, Tensor]:
         check_inputs(self.program, batch, values)
-        shared, index, atoms, target, violations = self._plan(batch, values.device)
+        shared, index, atoms, target, violations, _ = self._plan(batch, values.device)
         num_scenes = batch.num_scenes
         start = torch.zeros(num_scenes * atoms, dtype=values.dtype, device=values.device)
         start = start.index_add(0, target, values).view(num_scenes, atoms)
@@ -192,7 +222,7 @@ class TensorReasoner(nn.Module):
             else:
                 gathered = both.gather(1, index.reshape(num_scenes, -1)).view(index.shape)
             body = gathered.prod(dim=-1)  # (B, C, G, S)
-            per_clause = softor(body, dim=-1, gamma=self.gamma)  # (B, C, G)
-            derived = softor(per_clause, dim=1, gamma=self.gamma)  # (B, G)
-            v = softor(torch.stack([start, derived], dim=-1), dim=-1, gamma=self.gamma)
-        return v.gather(1, violations)
+            per_clause = softor(body, dim=-1, temperature=self.temperature)  # (B, C, G)
+            derived = softor(per_clause, dim=1, temperature=self.temperature)  # (B, G)
+            v = softor(torch.stack([start, derived], dim=-1), dim=-1, temperature=self.temperature)
+        return v, violations
