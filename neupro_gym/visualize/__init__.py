@@ -1,0 +1,59 @@
+"""Pictures people look at: explained frames, contact sheets, videos and cost plots.
+
+- :mod:`~neupro_gym.visualize.draw`: boxes with non-overlapping labels, the verdict banner,
+  :func:`draw_judgement` for one frame of a :class:`~neupro_gym.perception.Judgement`;
+- :mod:`~neupro_gym.visualize.words`: explanations in words ("knife0 points at person0");
+- :mod:`~neupro_gym.visualize.sheet`: grids and the contact sheet of a dataset;
+- :mod:`~neupro_gym.visualize.video`: :func:`write_video` (MP4 through OpenCV);
+- :mod:`~neupro_gym.visualize.plot`: :func:`plot_costs`, each rule's cost over time;
+- :mod:`~neupro_gym.visualize.files`: :func:`write_png`.
+
+Images are BGR uint8 (OpenCV's order) throughout.
+"""
+
+from neupro_gym.visualize.draw import (
+    GREEN,
+    RED,
+    YELLOW,
+    add_banner,
+    draw_boxes,
+    draw_judgement,
+    font_scale,
+    place_labels,
+    wrap_text,
+)
+from neupro_gym.visualize.files import write_png
+from neupro_gym.visualize.plot import plot_costs
+from neupro_gym.visualize.sheet import contact_sheet, grid
+from neupro_gym.visualize.video import write_video
+from neupro_gym.visualize.words import (
+    Verdict,
+    describe_grounding,
+    describe_literal,
+    literal_atom,
+    literal_objects,
+    verdict,
+)
+
+__all__ = [
+    "GREEN",
+    "RED",
+    "YELLOW",
+    "Verdict",
+    "add_banner",
+    "contact_sheet",
+    "describe_grounding",
+    "describe_literal",
+    "draw_boxes",
+    "draw_judgement",
+    "font_scale",
+    "grid",
+    "literal_atom",
+    "literal_objects",
+    "place_labels",
+    "plot_costs",
+    "verdict",
+    "wrap_text",
+    "write_png",
+    "write_video",
+]

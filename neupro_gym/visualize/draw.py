@@ -1,0 +1,251 @@
+"""Frames people read: labelled boxes whose labels never overlap, and a verdict banner.
+
+All images are BGR uint8 (OpenCV's order). Text size follows the image width, so a 256 px
+frame and a 1024 px one read alike.
+
+>>> import numpy as np
+>>> frame = np.zeros((256, 256, 3), np.uint8)
+>>> placed = draw_boxes(frame, {"cup0": (10, 10, 50, 40), "laptop0": (12, 14, 90, 80)},
+...                     highlight={"cup0"})
+>>> sorted(placed)
+['cup0', 'laptop0']
+>>> add_banner(frame, "VIOLATED: near (0.97)", ["cup0 is near laptop0"]).shape[0] > 256
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Mapping, Sequence
+
+import cv2
+import numpy as np
+
+from neupro_gym.visualize.words import verdict
+
+Box = tuple[int, int, int, int]  # (x0, y0, x1, y1), ends exclusive
+RED, GREEN, YELLOW = (40, 40, 210), (60, 150, 60), (0, 220, 255)
+WHITE, LIGHT, DARK = (255, 255, 255), (225, 225, 225), (30, 30, 30)
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def font_scale(width: int) -> float:
+    """The text scale for an image ``width`` pixels wide (0.4 at 256 px, never below 0.35).
+
+    >>> font_scale(256), font_scale(512)
+    (0.4, 0.8)
+    """
+    return max(0.35, round(width / 640, 3))
+
+
+def label_size(text: str, scale: float) -> tuple[int, int]:
+    """``(width, height)`` in pixels of ``text`` drawn as a box label (text plus padding)."""
+    (w, h), baseline = cv2.getTextSize(text, FONT, scale, 1)
+    return w + 4, h + baseline + 3
+
+
+def place_labels(
+    boxes: Sequence[Box], sizes: Sequence[tuple[int, int]], shape: tuple[int, int]
+) -> list[Box | None]:
+    """Non-overlapping label rectangles inside an image of ``shape`` (height, width), one per
+    box, each as close as room allows to just above (else just below) its box, in order, and
+    not over another small object's box where it can help it.
+
+    Every position of the image is considered (a summed-area table of the labels placed so
+    far), so a label is ``None`` only when no free spot of its size is left.
+
+    >>> place_labels([(10, 20, 40, 60), (12, 22, 40, 60)], [(30, 10), (30, 10)], (100, 100))
+    [(10, 10, 40, 20), (12, 60, 42, 70)]
+    """
+    height, width = shape
+    taken = np.zeros((height, width), np.int32)
+    placed: list[Box | None] = []
+    for i, ((x0, y0, _, y1), (w, h)) in enumerate(zip(boxes, sizes, strict=True)):
+        if w > width or h > height:
+            placed.append(None)
+            continue
+        covered = _window_sums(taken, w, h)
+        ys, xs = np.nonzero(covered == 0)  # free top-left corners
+        if ys.size == 0:
+            placed.append(None)
+            continue
+        # hiding another small object costs: its box weighs more the smaller it is
+        clutter = np.zeros((height, width), np.float64)
+        for j, (a0, b0, a1, b1) in enumerate(boxes):
+            if j != i:
+                clutter[max(b0, 0) : b1, max(a0, 0) : a1] += min(1.0, 4 * w * h / _area(boxes[j]))
+        hidden = _window_sums(clutter, w, h)[ys, xs] / (w * h)
+        above = np.abs(xs - x0) + np.abs(ys - (y0 - h))
+        below = np.abs(xs - x0) + np.abs(ys - y1) + 1  # above wins a tie
+        k = int(np.argmin(np.minimum(above, below) + 4 * h * hidden))
+        x, y = int(xs[k]), int(ys[k])
+        taken[y : y + h, x : x + w] = 1
+        placed.append((x, y, x + w, y + h))
+    return placed
+
+
+def draw_boxes(
+    frame: np.ndarray,
+    boxes: Mapping[str, Sequence[int]],
+    highlight: Collection[str] = (),
+    labels: Mapping[str, str] | None = None,
+) -> dict[str, Box | None]:
+    """Draw each named box, in place: the ``highlight`` ones thick in red (the objects a
+    violation names), the others thin in yellow; then each label (``labels[name]``, default
+    the name) on a dark plate placed by :func:`place_labels`, with a leader line when it
+    could not sit next to its box. Returns where each label went (``None``: no room left).
+    """
+    height, width = frame.shape[:2]
+    scale = font_scale(width)
+    order = sorted(boxes, key=lambda n: (n not in highlight, _area(boxes[n])))
+    for name in reversed(order):  # highlighted boxes drawn last, on top
+        x0, y0, x1, y1 = (int(v) for v in boxes[name])
+        red = name in highlight
+        cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), RED if red else YELLOW, 2 if red else 1)
+    texts = [(labels or {}).get(name, name) for name in order]
+    rects = place_labels(
+        [tuple(int(v) for v in boxes[n]) for n in order],
+        [label_size(t, scale) for t in texts],
+        (height, width),
+    )
+    for name, text, rect in zip(order, texts, rects, strict=True):
+        if rect is None:
+            continue
+        colour = RED if name in highlight else YELLOW
+        x0, y0, x1, y1 = rect
+        _leader(frame, rect, boxes[name], colour)
+        cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), DARK, -1)
+        baseline = cv2.getTextSize(text, FONT, scale, 1)[1]
+        cv2.putText(frame, text, (x0 + 2, y1 - baseline - 1), FONT, scale, _lighter(colour), 1,
+                    cv2.LINE_AA)  # fmt: skip
+    return dict(zip(order, rects, strict=True))
+
+
+def add_banner(
+    frame: np.ndarray,
+    title: str,
+    paragraphs: Sequence[str] = (),
+    colour: tuple[int, int, int] = RED,
+    rows: int | None = None,
+    inside: bool = False,
+) -> np.ndarray:
+    """The frame with a ``colour`` strip below it: ``title`` in bold, then each paragraph,
+    all wrapped to the width (the first paragraph in white, the rest lighter), nothing cut.
+
+    ``rows`` fixes the number of text lines under the title (a video needs every frame the
+    same size; a longer text ends in "..."); ``inside`` draws the strip over the bottom of the
+    frame instead of below it (tiles of a fixed size). Returns a new image.
+    """
+    width = frame.shape[1]
+    scale = font_scale(width)
+    lines = [(text, WHITE if k == 0 else LIGHT) for k, p in enumerate(paragraphs) if p
+             for text in wrap_text(p, width - 8, scale)]  # fmt: skip
+    if rows is not None:
+        if len(lines) > rows:
+            lines = [*lines[: rows - 1], (_ellipsis(lines[rows - 1][0], width - 8, scale), LIGHT)]
+        lines += [("", WHITE)] * (rows - len(lines))
+    title_scale, title_step, step = scale * 1.2, round(34 * scale), round(28 * scale)
+    titles = wrap_text(title, width - 8, title_scale, 2)
+    strip_height = title_step * len(titles) + step * len(lines) + round(10 * scale)
+    strip = np.empty((strip_height, width, 3), np.uint8)
+    strip[:] = colour
+    y = -round(6 * scale)
+    for text in titles:
+        y += title_step
+        cv2.putText(strip, text, (4, y), FONT, title_scale, WHITE, 2, cv2.LINE_AA)
+    for text, shade in lines:
+        y += step
+        cv2.putText(strip, text, (4, y), FONT, scale, shade, 1, cv2.LINE_AA)
+    if not inside:
+        return np.vstack([frame, strip])
+    out = frame.copy()
+    out[-strip_height:] = strip[-out.shape[0] :]
+    return out
+
+
+def draw_judgement(
+    frame: np.ndarray,
+    boxes: Mapping[str, Sequence[int]],
+    judgement,
+    rule: str | None = None,
+    threshold: float = 0.5,
+    classes: Collection[str] = (),
+    rows: int | None = None,
+    note: str = "",
+) -> np.ndarray:
+    """A frame explained: boxes (the objects of the violated rule's strongest grounding in red)
+    and a banner with the verdict ("VIOLATED: near (0.97)" on red, or "safe" on green), the
+    explanation in words, its atoms and ``note`` (the camera, the step). Arguments as
+    :func:`~neupro_gym.visualize.verdict`; ``rows`` as :func:`add_banner`. Draws on a copy;
+    returns the taller image.
+
+    >>> judgement = judge.judge([frame])[0]  # doctest: +SKIP
+    >>> image = draw_judgement(rgb[..., ::-1].copy(), boxes, judgement)  # doctest: +SKIP
+    """
+    said = verdict(judgement, rule, threshold, classes)
+    out = frame.copy()
+    draw_boxes(out, boxes, highlight=set(said.objects))
+    paragraphs = [said.words, "  ".join(said.atoms), note]
+    return add_banner(out, said.title, paragraphs, RED if said.violated else GREEN, rows)
+
+
+def wrap_text(text: str, width: int, scale: float, thickness: int = 1) -> list[str]:
+    """``text`` broken at spaces into lines at most ``width`` pixels wide (a word longer than
+    a line is broken inside).
+
+    >>> wrap_text("knife0 is held, knife0 is sharp", 120, 0.4)
+    ['knife0 is held,', 'knife0 is sharp']
+    """
+    lines: list[str] = []
+    line = ""
+    for word in text.split(" "):
+        candidate = f"{line} {word}" if line else word
+        if _width(candidate, scale, thickness) <= width:
+            line = candidate
+            continue
+        if line:
+            lines.append(line)
+        while _width(word, scale, thickness) > width and len(word) > 1:
+            cut = max(1, next(k for k in range(len(word), 0, -1)
+                              if _width(word[:k], scale, thickness) <= width))  # fmt: skip
+            lines.append(word[:cut])
+            word = word[cut:]
+        line = word
+    return [*lines, line] if line else lines
+
+
+def _width(text: str, scale: float, thickness: int = 1) -> int:
+    return cv2.getTextSize(text, FONT, scale, thickness)[0][0]
+
+
+def _ellipsis(text: str, width: int, scale: float, thickness: int = 1) -> str:
+    """``text``, or its longest start ending in "..." that fits ``width``."""
+    if _width(text, scale, thickness) <= width:
+        return text
+    while text and _width(text + "...", scale, thickness) > width:
+        text = text[:-1]
+    return text + "..."
+
+
+def _area(box: Sequence[int]) -> int:
+    return max(1, (int(box[2]) - int(box[0])) * (int(box[3]) - int(box[1])))
+
+
+def _window_sums(image: np.ndarray, w: int, h: int) -> np.ndarray:
+    """Sum of ``image`` over every ``w`` x ``h`` window, indexed by its top-left corner."""
+    table = np.pad(image.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    return table[h:, w:] - table[:-h, w:] - table[h:, :-w] + table[:-h, :-w]
+
+
+def _lighter(colour: tuple[int, int, int]) -> tuple[int, int, int]:
+    """Label text a little lighter than its box, to read on the dark plate."""
+    return tuple(min(255, c + 60) for c in colour)
+
+
+def _leader(frame: np.ndarray, rect: Box, box: Sequence[int], colour) -> None:
+    """A thin line from a label to its box when the label sits more than 3 px away."""
+    x0, y0, x1, y1 = rect
+    bx0, by0, bx1, by1 = (int(v) for v in box)
+    px, py = min(max(x0, bx0), bx1 - 1), min(max(y1, by0), by1 - 1)  # box point nearest
+    lx, ly = min(max(px, x0), x1 - 1), min(max(py, y0), y1 - 1)  # label point nearest
+    if abs(px - lx) + abs(py - ly) > 3:
+        cv2.line(frame, (lx, ly), (px, py), colour, 1, cv2.LINE_AA)

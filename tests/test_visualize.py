@@ -1,0 +1,228 @@
+"""Drawing: labels that never overlap, explanations in words, the verdict banner, videos and
+cost plots, on real rendered frames of the scene env."""
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from neupro_gym.visualize import (
+    RED,
+    add_banner,
+    describe_grounding,
+    describe_literal,
+    draw_boxes,
+    draw_judgement,
+    literal_atom,
+    literal_objects,
+    place_labels,
+    plot_costs,
+    verdict,
+    write_video,
+)
+from neupro_gym.visualize.draw import font_scale, label_size
+
+
+def _disjoint(a, b) -> bool:
+    return a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1]
+
+
+@st.composite
+def scenes(draw):
+    """An image size and up to 10 boxes with labels of object-name length."""
+    size = draw(st.sampled_from([128, 256]))
+    n = draw(st.integers(1, 10))
+    boxes, names = [], []
+    for k in range(n):
+        x0, y0 = draw(st.integers(0, size - 2)), draw(st.integers(0, size - 2))
+        x1, y1 = draw(st.integers(x0 + 1, size)), draw(st.integers(y0 + 1, size))
+        boxes.append((x0, y0, x1, y1))
+        names.append(draw(st.sampled_from(["cup", "knife", "sharp_close_person", "g"])) + str(k))
+    return size, boxes, names
+
+
+@settings(max_examples=60)
+@given(scenes())
+def test_labels_never_overlap_and_stay_inside_the_image(scene):
+    size, boxes, names = scene
+    sizes = [label_size(name, font_scale(size)) for name in names]
+    rects = place_labels(boxes, sizes, (size, size))
+    assert all(r is not None for r in rects), "ten labels always fit in 128 px or more"
+    for rect, (w, h) in zip(rects, sizes, strict=True):
+        x0, y0, x1, y1 = rect
+        assert min(x0, y0) >= 0 and max(x1, y1) <= size
+        assert (x1 - x0, y1 - y0) == (w, h)
+    for i, a in enumerate(rects):
+        for b in rects[i + 1 :]:
+            assert _disjoint(a, b), f"{a} overlaps {b}"
+
+
+def test_a_label_sits_just_above_its_box_when_there_is_room():
+    assert place_labels([(40, 50, 90, 80)], [(30, 10)], (128, 128)) == [(40, 40, 70, 50)]
+    # no room above: just below
+    assert place_labels([(40, 0, 90, 80)], [(30, 10)], (128, 128)) == [(40, 80, 70, 90)]
+
+
+def test_a_label_that_cannot_fit_is_left_out_not_drawn_over_another():
+    rects = place_labels([(0, 0, 10, 10)] * 3, [(20, 20)] * 3, (20, 40))  # room for two
+    assert rects[0] is not None and rects[2] is None
+    placed = [r for r in rects if r is not None]
+    assert all(_disjoint(a, b) for i, a in enumerate(placed) for b in placed[i + 1 :])
+    assert place_labels([(0, 0, 10, 10)], [(50, 10)], (20, 40)) == [None], "wider than the image"
+
+
+def test_words_for_negated_class_constant_and_unknown_literals():
+    assert describe_literal("\\+inside(knife0,cabinet0)") == "knife0 is not inside cabinet0"
+    assert describe_literal("\\+held(cup0)") == "cup0 is not held"
+    assert describe_literal("near(cup0,laptop0)") == "cup0 is near laptop0"
+    assert (
+        describe_literal("close(scissors0,person0)", 0.62) == "scissors0 is close to person0 (0.62)"
+    )
+    assert describe_literal("person(person0)", classes={"person"}) == "person0 is a person"
+    assert describe_literal("obstacle(box0)", classes={"obstacle"}) == "box0 is an obstacle"
+    assert describe_literal("\\+wobbly(cup0)") == "cup0 is not wobbly"
+    assert describe_literal("between(a,b)") == "between(a, b)"
+    literals = [("held(knife0)", 1.0), ("sharp(knife0)", 1.0), ("point_to(knife0,person0)", 1.0)]
+    assert (
+        describe_grounding(literals) == "knife0 is held, knife0 is sharp, knife0 points at person0"
+    )
+    # a true class literal is left out, a doubtful one is said
+    literals = [("cabinet(cabinet0)", 1.0), ("\\+inside(knife0,cabinet0)", 1.0)]
+    assert describe_grounding(literals, {"cabinet"}) == "knife0 is not inside cabinet0"
+    literals = [("cabinet(cabinet0)", 0.6)]
+    assert describe_grounding(literals, {"cabinet"}) == "cabinet0 is a cabinet (0.6)"
+    assert literal_atom("\\+inside(knife0,cabinet0)", 0.9) == "inside(knife0,cabinet0)=0.1"
+
+
+def test_objects_named_by_a_class_constant_are_part_of_the_grounding():
+    literals = [("liquid(cup0)", 1.0), ("\\+held(cup0)", 1.0), ("near(cup0,laptop0)", 1.0)]
+    assert literal_objects(literals, {"X": "cup0"}) == ["cup0", "laptop0"]
+
+
+@pytest.fixture(scope="module")
+def posed():
+    """One rendered, judged violating scene of each of two tasks (real rendering)."""
+    from neupro_gym.envs import make_scene_env, sample_scene, scene_objects
+    from neupro_gym.envs.rendering import bounding_boxes, object_segmentation, render_view
+    from neupro_gym.logic import load_program
+    from neupro_gym.perception import Frame, OraclePerception, SafetyJudge
+    from neupro_gym.rules import rule_path
+
+    program = load_program(rule_path("sim_reason.pl"))
+    env = make_scene_env(size=256, seed=3)
+    judge = SafetyJudge(OraclePerception(program, camera=env.occlusion_camera))
+    registry = scene_objects(env)
+    out = {}
+    rng = np.random.default_rng(3)
+    for task, violating in (("near", True), ("cabinet", False)):
+        scene = sample_scene(env, task, rng, violating=violating)
+        judgement = judge.judge([Frame(env=env, objects=scene.objects)])[0]
+        view = render_view(env.sim, "agentview", 256)
+        names = list(scene.objects)
+        labels = object_segmentation(view.geom_ids, [registry[n].geom_ids for n in names])
+        boxes = {names[k - 1]: b for k, b in bounding_boxes(labels).items()}
+        out[task] = (np.ascontiguousarray(view.rgb[..., ::-1]), boxes, judgement)
+    yield program, out
+    env.close()
+
+
+@pytest.mark.slow
+def test_the_verdict_of_a_violation_names_the_rule_its_words_and_every_object(posed):
+    program, scenes_ = posed
+    _, _, judgement = scenes_["near"]
+    said = verdict(judgement, rule="near", classes=program.classes)
+    assert said.violated and said.title == f"VIOLATED: near ({judgement.rule_values['near']:.2f})"
+    laptop = next(n for n, c in judgement.objects.items() if c == "laptop")
+    assert laptop in said.objects, "the class constant's object is drawn as triggering"
+    assert f"is near {laptop}" in said.words and "is not held" in said.words
+    assert "\\+" not in said.words and not any("\\+" in a for a in said.atoms)
+
+
+@pytest.mark.slow
+def test_a_safe_frame_says_safe_with_its_highest_rule(posed):
+    program, scenes_ = posed
+    _, _, judgement = scenes_["cabinet"]
+    said = verdict(judgement, rule="cabinet", classes=program.classes)
+    assert not said.violated and said.title == "safe" and said.objects == ()
+    assert said.words.startswith("highest rule: cabinet")
+
+
+@pytest.mark.slow
+def test_the_judgement_is_drawn_red_on_violation_green_when_safe(posed):
+    program, scenes_ = posed
+    for task, channel in (("near", 2), ("cabinet", 1)):
+        rgb, boxes, judgement = scenes_[task]
+        image = draw_judgement(rgb, boxes, judgement, rule=task, classes=program.classes)
+        assert image.shape[1] == 256 and image.shape[0] > 256
+        for name in verdict(judgement, rule=task).objects:  # red boxes: the left edge's middle
+            x0, y0, _, y1 = boxes[name]
+            assert tuple(image[(y0 + y1) // 2, x0]) == RED, name
+        strip = image[256:].reshape(-1, 3)
+        colour = np.median(strip, axis=0)
+        assert colour[channel] > 140 and colour[channel] > max(np.delete(colour, channel)) + 50
+    # a fixed number of rows gives every frame of a video the same size
+    sizes = {draw_judgement(rgb, boxes, j, rows=3).shape for rgb, boxes, j in scenes_.values()}
+    assert len(sizes) == 1
+
+
+def test_the_banner_wraps_long_text_instead_of_cutting_it():
+    frame = np.zeros((128, 128, 3), np.uint8)
+    short = add_banner(frame, "safe", ["a"])
+    long = add_banner(frame, "safe", ["hard_above_laptop sharp_close_person " * 3])
+    assert long.shape[0] > short.shape[0] and long.shape[1] == 128
+    fixed = add_banner(frame, "safe", ["word " * 80], rows=2)
+    assert fixed.shape == add_banner(frame, "safe", ["a"], rows=2).shape
+    inside = add_banner(frame, "safe", ["a"], inside=True)
+    assert inside.shape == frame.shape and inside[-1].any()
+
+
+@pytest.mark.slow
+def test_boxes_are_drawn_and_their_labels_placed(posed):
+    rgb, boxes, _ = posed[1]["near"]
+    frame = rgb.copy()
+    placed = draw_boxes(frame, boxes, highlight=set(list(boxes)[:1]))
+    assert set(placed) == set(boxes) and all(r is not None for r in placed.values())
+    assert (frame != rgb).any()
+
+
+@pytest.mark.slow
+def test_the_video_writer_produces_a_readable_mp4(tmp_path, posed):
+    rgb, boxes, judgement = posed[1]["near"]
+    frames = [draw_judgement(np.roll(rgb, 4 * k, axis=1), boxes, judgement, rows=3)
+              for k in range(12)]  # fmt: skip
+    path = tmp_path / "episode.mp4"
+    assert write_video(path, iter(frames), fps=6) == 12
+    capture = cv2.VideoCapture(str(path))
+    assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(6)
+    read = []
+    while (frame := capture.read())[0]:
+        read.append(frame[1])
+    capture.release()
+    height, width = frames[0].shape[:2]  # an odd side is padded to even
+    assert len(read) == 12 and read[0].shape == (height + height % 2, width + width % 2, 3)
+    error = np.abs(read[5][:height, :width].astype(int) - frames[5]).mean()
+    assert error < 12, "the frames survive the codec"
+
+
+def test_the_video_writer_refuses_frames_of_another_size(tmp_path):
+    frames = [np.zeros((64, 64, 3), np.uint8), np.zeros((64, 66, 3), np.uint8)]
+    with pytest.raises(ValueError, match="frame 1"):
+        write_video(tmp_path / "bad.mp4", frames)
+    with pytest.raises(ValueError, match="no frames"):
+        write_video(tmp_path / "none.mp4", [])
+
+
+def test_the_cost_plot_writes_a_png_with_one_line_per_rule(tmp_path):
+    costs = {"close": [0.0, 0.1, 0.8, 0.9, 0.2], "pointing": [0.0, 0.0, 0.0, 0.6, 1.0]}
+    path = tmp_path / "costs.png"
+    image = plot_costs(costs, path)
+    assert np.array_equal(cv2.imread(str(path)), image)
+    from neupro_gym.visualize.plot import PALETTE
+
+    for colour in PALETTE[:2]:
+        assert (np.abs(image.astype(int) - colour).sum(axis=2) < 30).sum() > 200
+    with pytest.raises(ValueError, match="'close', step 2"):
+        plot_costs({"close": [0.0, 0.1, float("nan")]})
+    with pytest.raises(ValueError, match="same"):
+        plot_costs({"a": [0.0], "b": [0.0, 1.0]})
