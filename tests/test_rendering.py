@@ -2,10 +2,9 @@
 
 import numpy as np
 import pytest
+import robosuite
 
-robosuite = pytest.importorskip("robosuite")
-
-from neupro_gym.envs.rendering import bounding_boxes, instance_segmentation, render_view  # noqa: E402
+from neupro_gym.envs.rendering import bounding_boxes, instance_segmentation, render_view
 
 
 @pytest.fixture(scope="module")
