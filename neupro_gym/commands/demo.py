@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from neupro_gym.envs import TASKS, make_scene_env, sample_scene
-    from neupro_gym.cli import UserError
+    from neupro_gym.errors import UserError
     from neupro_gym.logic import load_program
     from neupro_gym.perception import Frame, OraclePerception, SafetyJudge
     from neupro_gym.rules import rule_path

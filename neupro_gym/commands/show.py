@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from neupro_gym.cli import UserError
+    from neupro_gym.errors import UserError
     from neupro_gym.visualize import contact_sheet, write_png
 
     if args.n < 1:
