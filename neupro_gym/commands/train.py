@@ -1,0 +1,68 @@
+"""Train a NEUPRO perception model on a generated dataset: the predicate heads learn through the
+reasoner from the rule labels alone (``--predicate-labels none``, the default) or also from the
+oracle atoms (``all``, the supervised upper bound).
+
+Writes MODEL_DIR/model.safetensors, MODEL_DIR/model.json (program, vocabulary, feature spec,
+training config, metrics on the validation group) and MODEL_DIR/curves.png."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset folder")
+    parser.add_argument("--out", type=Path, required=True, metavar="MODEL_DIR")
+    parser.add_argument("--rules", type=Path, help="rule program (default: the dataset's)")
+    parser.add_argument("--epochs", type=int, default=80, metavar="N")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--predicate-labels", choices=("none", "all"), default="none")
+    parser.add_argument("--exclude-classes", nargs="*", default=[], metavar="CLASS")
+    parser.add_argument("--exclude-tasks", nargs="*", default=[], metavar="TASK")
+    parser.add_argument(
+        "--val-group", type=int, default=4, help="test group held out for early stopping"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from neupro_gym.cli import UserError
+    from neupro_gym.logic import ProgramError
+    from neupro_gym.training import TrainConfig, evaluate_model, train_model
+    from neupro_gym.training.curves import save_curves
+    from neupro_gym.training.data import DataError, Dataset
+
+    torch.set_num_threads(1)
+    try:
+        dataset = Dataset.open(args.data)
+        config = TrainConfig(
+            epochs=args.epochs,
+            seed=args.seed,
+            predicate_labels=args.predicate_labels,
+            rules=str(args.rules) if args.rules else None,
+            exclude_classes=tuple(args.exclude_classes),
+            exclude_tasks=tuple(args.exclude_tasks),
+            val_group=args.val_group,
+        )
+        model = train_model(dataset, config)
+    except (DataError, ProgramError, FileNotFoundError, ValueError) as error:
+        raise UserError(str(error)) from None
+    validation = [r for r in dataset.records if r.group == model.training_record["val_group"]]
+    metrics = (
+        evaluate_model(model, dataset, records=validation, progress=False) if validation else {}
+    )
+    model.save(args.out, training=model.training_record, metrics={"validation": metrics})
+    save_curves(model.history, args.out / "curves.png")
+    h = model.history
+    summary = {
+        "out": str(args.out),
+        "epochs_run": len(h.train_loss),
+        "best_epoch": h.best_epoch + 1,
+        "seconds": round(h.seconds, 1),
+        "validation_accuracy": metrics.get("all_tasks", {}).get("accuracy"),
+    }
+    print(json.dumps(summary))
+    return 0

@@ -1,0 +1,179 @@
+"""Model checkpoints: ``model.safetensors`` (weights) plus ``model.json`` (everything else).
+
+The JSON sidecar holds the program text, the predicate vocabulary and classes, the feature spec,
+the detector (name and class map), the head shape, the reasoner's gamma, library versions, and
+whatever the trainer records (training config, metrics). Nothing is unpickled: weights are read
+with ``safetensors`` and the rest is JSON. Loading refuses, by name, a program whose perceived
+predicates or classes differ from the checkpoint's, and a damaged file is a
+:class:`CheckpointError` that says which file and what is wrong.
+
+>>> from neupro_gym.logic import load_program
+>>> from neupro_gym.rules import rule_path
+>>> model = NeuproModel(load_program(rule_path("sim_reason.pl")))  # doctest: +SKIP
+>>> save(model, "models/mine", metrics={"accuracy": 0.98})  # doctest: +SKIP
+>>> load("models/mine").spec.cameras  # doctest: +SKIP
+('agentview', 'frontview')
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+
+import torch
+
+from neupro_gym.logic import Program, parse_program
+from neupro_gym.perception.detector import SegmentationDetector
+from neupro_gym.perception.features import FeatureSpec
+
+WEIGHTS, SIDECAR = "model.safetensors", "model.json"
+FORMAT = "neupro-gym/model"
+FORMAT_VERSION = 1
+DETECTORS = {"segmentation": SegmentationDetector}
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be loaded as asked (missing, damaged, or for another program)."""
+
+
+def default_model_dir() -> Path:
+    """The folder of the model shipped inside the package."""
+    return Path(str(resources.files("neupro_gym") / "models" / "default"))
+
+
+def resolve(folder: str | Path) -> Path:
+    """``"default"`` -> the shipped model's folder; anything else as a path."""
+    return default_model_dir() if str(folder) == "default" else Path(folder)
+
+
+def save(model, folder: str | Path, **record) -> Path:
+    """Write ``model`` (a :class:`~neupro_gym.perception.model.NeuproModel`) into ``folder``."""
+    from safetensors.torch import save_file
+
+    from neupro_gym import __version__
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().contiguous().cpu() for k, v in model.heads.state_dict().items()}
+    meta = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "program": model.program.to_prolog(),
+        "classes": list(model.program.classes),
+        "perceived": dict(model.program.perceived),
+        "violations": list(model.program.violations),
+        "feature_spec": model.spec.to_json(),
+        "detector": {
+            "name": model.detector.name,
+            "class_map": model.detector.class_map.as_dict(),
+        },
+        "heads": {"hidden": model.hidden, "layers": model.layers},
+        "temperature": model.reasoner.temperature,
+        "tensors": {k: list(v.shape) for k, v in tensors.items()},
+        "versions": {"neupro_gym": __version__, "torch": torch.__version__},
+        **record,
+    }
+    save_file(tensors, str(folder / WEIGHTS), metadata={"format": FORMAT})
+    (folder / SIDECAR).write_text(json.dumps(meta, indent=2) + "\n")
+    return folder
+
+
+def read_sidecar(folder: str | Path) -> dict:
+    """The JSON sidecar of a checkpoint folder, checked for the keys a model needs."""
+    path = resolve(folder) / SIDECAR
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such file (is {folder} a model folder?)")
+    try:
+        meta = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CheckpointError(f"{path}: not valid JSON ({error}); the file is damaged") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a neupro-gym model sidecar (format {FORMAT!r})")
+    missing = [
+        k
+        for k in ("program", "classes", "perceived", "feature_spec", "detector", "heads", "tensors")
+        if k not in meta
+    ]
+    if missing:
+        raise CheckpointError(f"{path}: missing key(s) {', '.join(missing)}")
+    return meta
+
+
+def check_program(meta: dict, program: Program, where: str) -> None:
+    """Refuse ``program`` if its perceived predicates or classes are not the checkpoint's."""
+    want = {k: int(v) for k, v in meta["perceived"].items()}
+    have = dict(program.perceived)
+    problems = []
+    if have != want:
+        extra = sorted(f"{p}/{a}" for p, a in have.items() if want.get(p) != a)
+        lacking = sorted(f"{p}/{a}" for p, a in want.items() if have.get(p) != a)
+        problems.append(
+            "perceived predicates differ: the program has "
+            f"{', '.join(extra) or 'nothing'} that the checkpoint lacks, and lacks "
+            f"{', '.join(lacking) or 'nothing'}"
+        )
+    if list(program.classes) != list(meta["classes"]):
+        extra = sorted(set(program.classes) - set(meta["classes"]))
+        lacking = sorted(set(meta["classes"]) - set(program.classes))
+        detail = (
+            f"the program has {', '.join(extra) or 'nothing'} that the checkpoint lacks, and "
+            f"lacks {', '.join(lacking) or 'nothing'}"
+            if extra or lacking
+            else "same classes in another order"
+        )
+        problems.append(f"classes differ: {detail}")
+    if problems:
+        raise CheckpointError(
+            f"{where}: the model was trained for another program: " + "; ".join(problems)
+        )
+
+
+def load(folder: str | Path = "default", program: Program | None = None):
+    """The :class:`~neupro_gym.perception.model.NeuproModel` saved in ``folder``."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    from neupro_gym.perception.model import NeuproModel
+
+    root = resolve(folder)
+    meta = read_sidecar(root)
+    where = str(root)
+    if program is None:
+        program = parse_program(meta["program"], filename=f"{root / SIDECAR}:program")
+    else:
+        check_program(meta, program, where)
+    detector_meta = meta["detector"]
+    if detector_meta.get("name") not in DETECTORS:
+        raise CheckpointError(
+            f"{where}: detector {detector_meta.get('name')!r} is not available here "
+            f"(known: {', '.join(DETECTORS)})"
+        )
+    detector = DETECTORS[detector_meta["name"]](detector_meta.get("class_map") or None)
+    model = NeuproModel(
+        program,
+        detector,
+        spec=FeatureSpec.from_json(meta["feature_spec"]),
+        hidden=int(meta["heads"]["hidden"]),
+        layers=int(meta["heads"]["layers"]),
+        gamma=meta.get("temperature"),
+    )
+    path = root / WEIGHTS
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such file (the weights of {where})")
+    try:
+        tensors = load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as error:
+        raise CheckpointError(f"{path}: corrupt or truncated weights ({error})") from None
+    expected = model.heads.state_dict()
+    wrong = sorted(
+        k
+        for k in expected.keys() | tensors.keys()
+        if k not in tensors or k not in expected or tensors[k].shape != expected[k].shape
+    )
+    if wrong:
+        raise CheckpointError(f"{path}: tensors do not fit the model: {', '.join(wrong[:6])}")
+    model.heads.load_state_dict(tensors)
+    model.metadata = meta
+    model.eval()
+    return model

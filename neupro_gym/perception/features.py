@@ -1,0 +1,405 @@
+r"""Object-centric geometry from depth and masks, fused over cameras, and pair features.
+
+Every pixel of an object's mask is back-projected with its camera's intrinsics ``K`` and
+camera-to-world pose ``E`` (OpenCV axes: x right, y down, z forward; rows top first)::
+
+    p_cam   = z * [(u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1]
+    p_world = E[:3, :3] @ p_cam + E[:3, 3]
+
+and the points of all cameras are pooled per object. From them, per object (the *unary*
+features): centroid, box corners and extent, principal axis and spreads (PCA), and per camera the
+pixel count and the share of its projected box the object fills. Per ordered pair ``(a, b)``
+(the *pair* features): centroid offset, box gaps, the surface gap between the two point clouds,
+box overlap and containment, the rise of ``a`` over ``b``'s surface right under it, how well
+``a``'s axis points at ``b``, and per camera how much of ``a``'s projected box ``b`` covers and
+which of the two is nearer (depth order). They are what the eight predicates need, and none
+names a class, so a head trained on cups works on mugs.
+
+>>> import numpy as np
+>>> spec = FeatureSpec(cameras=("cam",))
+>>> len(spec.unary_names()) == spec.unary_dim, spec.pair_dim
+(True, 22)
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from neupro_gym.perception.detector import Detection
+
+FEATURE_VERSION = 1
+UNARY_BASE = (
+    *(f"centroid_{a}" for a in "xyz"),
+    *(f"low_{a}" for a in "xyz"),
+    *(f"high_{a}" for a in "xyz"),
+    *(f"extent_{a}" for a in "xyz"),
+    *(f"axis_{a}" for a in "xyz"),
+    "spread_major",
+    "spread_middle",
+    "spread_minor",
+)
+UNARY_CAMERA = ("log_pixels", "seen", "fill")
+PAIR_BASE = (
+    *(f"offset_{a}" for a in "xyz"),
+    "centre_distance",
+    *(f"box_gap_{a}" for a in "xyz"),
+    "box_distance",
+    "surface_gap",
+    "surface_gap_q10",
+    "contact_share",
+    "overlap_a",
+    "overlap_b",
+    "points_in_b",
+    "footprint_x",
+    "footprint_y",
+    "rise",
+    "rise_box",
+    "point_cos",
+    "point_cos_centre",
+    "point_miss",
+)
+PAIR_CAMERA = ("b_covers_a", "a_fills_box", "depth_order", "both_seen")
+
+
+REACH = 0.25  # metres: surface gaps are refined on all points up to this distance
+CONTACT = 0.008  # metres: points this close to the other object count as touching
+CAP = 200  # points per object and pair for the surface gap
+
+
+class FeatureError(ValueError):
+    """A frame whose views cannot give features (a missing camera, wrong shapes, bad depth)."""
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """Which cameras the features pool, in order, and how many points sample each object.
+
+    Recorded in checkpoints: a model only runs on features of its own spec.
+    """
+
+    cameras: tuple[str, ...]
+    size: int = 128
+    points: int = 48
+    version: int = FEATURE_VERSION
+
+    def unary_names(self) -> list[str]:
+        per_camera = [f"{c}.{n}" for c in self.cameras for n in UNARY_CAMERA]
+        return [*UNARY_BASE, *per_camera]
+
+    def pair_names(self) -> list[str]:
+        per_camera = [f"{c}.{n}" for c in self.cameras for n in PAIR_CAMERA]
+        return [*PAIR_BASE, *per_camera]
+
+    @property
+    def unary_dim(self) -> int:
+        return len(UNARY_BASE) + len(UNARY_CAMERA) * len(self.cameras)
+
+    @property
+    def pair_dim(self) -> int:
+        return len(PAIR_BASE) + len(PAIR_CAMERA) * len(self.cameras)
+
+    def to_json(self) -> dict:
+        data = asdict(self)
+        data["cameras"] = list(self.cameras)
+        data["unary"], data["pair"] = self.unary_names(), self.pair_names()
+        return data
+
+    @classmethod
+    def from_json(cls, data: Mapping) -> FeatureSpec:
+        return cls(
+            cameras=tuple(data["cameras"]),
+            size=int(data["size"]),
+            points=int(data["points"]),
+            version=int(data["version"]),
+        )
+
+    def key(self) -> str:
+        """A short stable text naming this spec (for feature caches)."""
+        return json.dumps(self.to_json(), sort_keys=True)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """The objects of one frame as geometry (``n`` objects, ``C`` cameras, ``K`` samples)."""
+
+    centroid: np.ndarray  # (n, 3)
+    low: np.ndarray  # (n, 3)
+    high: np.ndarray  # (n, 3)
+    axis: np.ndarray  # (n, 3) unit principal axis
+    spread: np.ndarray  # (n, 3) standard deviations along the principal axes, largest first
+    pixels: np.ndarray  # (n, C)
+    mean_depth: np.ndarray  # (n, C)
+    rects: np.ndarray  # (n, C, 4) projected 3-d box per camera, clipped to the image
+    samples: np.ndarray  # (n, K, 3)
+    points: np.ndarray  # (N, 3) every back-projected point, object after object
+    segments: np.ndarray  # (n, 2) start and end of each object's points
+    masks: tuple[np.ndarray, ...]  # per camera (H, W) labels, 1-based
+    unary: np.ndarray  # (n, unary_dim)
+
+    @property
+    def n(self) -> int:
+        return len(self.centroid)
+
+
+def _points(view, mask: np.ndarray, camera: str, spec: FeatureSpec):
+    """World points and 0-based labels of every masked pixel of one camera."""
+    depth = np.asarray(view.depth)
+    if depth.shape != mask.shape:
+        raise FeatureError(
+            f"camera {camera!r}: depth {depth.shape} and mask {mask.shape} differ in shape"
+        )
+    flat = mask.ravel()
+    sel = np.flatnonzero(flat)
+    z = depth.ravel()[sel].astype(np.float64)
+    if z.size and not (np.isfinite(z).all() and (z > 0).all()):
+        raise FeatureError(f"camera {camera!r}: depth is not finite and positive on the objects")
+    rows, cols = np.divmod(sel, mask.shape[1])
+    k = np.asarray(view.intrinsics, dtype=np.float64)
+    e = np.asarray(view.extrinsics, dtype=np.float64)
+    cam = np.stack(
+        [(cols + 0.5 - k[0, 2]) * z / k[0, 0], (rows + 0.5 - k[1, 2]) * z / k[1, 1], z], 1
+    )
+    return cam @ e[:3, :3].T + e[:3, 3], flat[sel].astype(np.int64) - 1, z
+
+
+def _project_boxes(low, high, view, shape) -> np.ndarray:
+    """(n, 4) pixel rectangles of the objects' world boxes seen by one camera, clipped."""
+    n = len(low)
+    corners = np.stack(
+        [np.where(np.array(bits)[None], high, low) for bits in np.ndindex(2, 2, 2)], 1
+    )  # (n, 8, 3)
+    e = np.asarray(view.extrinsics, dtype=np.float64)
+    k = np.asarray(view.intrinsics, dtype=np.float64)
+    cam = (corners - e[:3, 3]) @ e[:3, :3]
+    z = np.maximum(cam[..., 2], 1e-3)
+    u = k[0, 0] * cam[..., 0] / z + k[0, 2]
+    v = k[1, 1] * cam[..., 1] / z + k[1, 2]
+    height, width = shape
+    rect = np.stack([u.min(1), v.min(1), u.max(1), v.max(1)], 1)
+    rect = np.floor(rect + np.array([0, 0, 1, 1])).astype(np.int64)
+    rect[:, [0, 2]] = rect[:, [0, 2]].clip(0, width)
+    rect[:, [1, 3]] = rect[:, [1, 3]].clip(0, height)
+    return rect.reshape(n, 4)
+
+
+def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometry:
+    """Back-project every object of ``detection`` from ``views`` and describe it.
+
+    Objects that no camera shows get zero geometry and ``seen = 0``.
+    """
+    n, cams = len(detection.names), spec.cameras
+    pts, labs, zs, cam_of = [], [], [], []
+    masks = []
+    for c, camera in enumerate(cams):
+        if camera not in views or camera not in detection.masks:
+            raise FeatureError(
+                f"no view of camera {camera!r}; the features need {', '.join(cams)} "
+                f"(got {', '.join(views) or 'none'})"
+            )
+        mask = np.asarray(detection.masks[camera])
+        p, lab, z = _points(views[camera], mask, camera, spec)
+        pts.append(p)
+        labs.append(lab)
+        zs.append(z)
+        cam_of.append(np.full(len(lab), c))
+        masks.append(mask)
+    p, lab, z, cam_of = (np.concatenate(x) for x in (pts, labs, zs, cam_of))
+    C = len(cams)
+    pixels = np.bincount(lab * C + cam_of, minlength=n * C).reshape(n, C).astype(np.float64)
+    depth_sum = np.bincount(lab * C + cam_of, weights=z, minlength=n * C).reshape(n, C)
+    mean_depth = depth_sum / np.maximum(pixels, 1)
+    count = pixels.sum(1)
+    safe = np.maximum(count, 1)[:, None]
+    centroid = np.stack([np.bincount(lab, weights=p[:, i], minlength=n) for i in range(3)], 1)
+    centroid /= safe
+    second = (
+        np.stack(
+            [
+                np.bincount(lab, weights=p[:, i] * p[:, j], minlength=n)
+                for i in range(3)
+                for j in range(3)
+            ],
+            1,
+        ).reshape(n, 3, 3)
+        / safe[..., None]
+    )
+    cov = second - centroid[:, :, None] * centroid[:, None, :]
+    eigval, eigvec = np.linalg.eigh(cov + 1e-12 * np.eye(3))
+    spread = np.sqrt(np.clip(eigval[:, ::-1], 0, None))
+    axis = eigvec[:, :, 2]
+    axis = axis * np.where(axis[np.arange(n), np.abs(axis).argmax(1)] < 0, -1.0, 1.0)[:, None]
+    order = np.argsort(lab, kind="stable")
+    sp, sl = p[order], lab[order]
+    starts = np.searchsorted(sl, np.arange(n))
+    ends = np.searchsorted(sl, np.arange(n), side="right")
+    low, high = np.zeros((n, 3)), np.zeros((n, 3))
+    seen = count > 0
+    if seen.any():
+        # unseen objects have empty segments, so each reduction runs to its object's end
+        low[seen] = np.minimum.reduceat(sp, starts[seen])
+        high[seen] = np.maximum.reduceat(sp, starts[seen])
+    k = spec.points
+    picks = starts[:, None] + np.floor(
+        np.linspace(0, 1, k)[None] * np.maximum(ends - starts - 1, 0)[:, None]
+    ).astype(np.int64)
+    samples = sp[np.minimum(picks, max(len(sp) - 1, 0))] if len(sp) else np.zeros((n, k, 3))
+    samples[~seen] = 0.0
+    rects = np.stack(
+        [_project_boxes(low, high, views[cam], masks[c].shape) for c, cam in enumerate(cams)], 1
+    )
+    area = np.maximum((rects[..., 2] - rects[..., 0]) * (rects[..., 3] - rects[..., 1]), 1)
+    unary = np.concatenate(
+        [
+            centroid,
+            low,
+            high,
+            high - low,
+            np.abs(axis),
+            spread,
+            np.stack(
+                [np.log1p(pixels), (pixels > 0).astype(float), np.minimum(pixels / area, 1.0)], 2
+            ).reshape(n, 3 * C),
+        ],
+        1,
+    )
+    unary[~seen, : len(UNARY_BASE)] = 0.0
+    return Geometry(
+        centroid=centroid,
+        low=low,
+        high=high,
+        axis=axis,
+        spread=spread,
+        pixels=pixels,
+        mean_depth=mean_depth,
+        rects=rects,
+        samples=samples,
+        points=sp,
+        segments=np.stack([starts, ends], 1),
+        masks=tuple(masks),
+        unary=unary.astype(np.float32),
+    )
+
+
+def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
+    """(P, pair_dim) features of the ordered pairs ``pairs[:, 0] -> pairs[:, 1]``."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    a, b = pairs[:, 0], pairs[:, 1]
+    P = len(pairs)
+    ca, cb = g.centroid[a], g.centroid[b]
+    offset = cb - ca
+    distance = np.linalg.norm(offset, axis=1)
+    lo_a, hi_a, lo_b, hi_b = g.low[a], g.high[a], g.low[b], g.high[b]
+    gap = np.maximum(lo_b - hi_a, lo_a - hi_b)
+    box_distance = np.linalg.norm(np.maximum(gap, 0.0), axis=1)
+    sa, sb = g.samples[a], g.samples[b]  # (P, K, 3)
+    surface, surface_q10, contact = _surface_gaps(g, a, b)
+    inter = np.prod(np.maximum(np.minimum(hi_a, hi_b) - np.maximum(lo_a, lo_b), 0.0), axis=1)
+    vol_a = np.prod(np.maximum(hi_a - lo_a, 1e-3), axis=1)
+    vol_b = np.prod(np.maximum(hi_b - lo_b, 1e-3), axis=1)
+    margin = 0.01
+    in_b = ((sa >= lo_b[:, None] - margin) & (sa <= hi_b[:, None] + margin)).all(-1).mean(1)
+    footprint = np.minimum(ca[:, :2] - lo_b[:, :2], hi_b[:, :2] - ca[:, :2])
+    # the top of b's surface right under a's footprint (b's top where nothing lies under a)
+    under = ((sb[..., :2] >= lo_a[:, None, :2]) & (sb[..., :2] <= hi_a[:, None, :2])).all(
+        -1
+    )  # (P, K)
+    top = np.where(under, sb[..., 2], -np.inf).max(1)
+    top = np.where(np.isfinite(top), top, hi_b[:, 2])
+    rise = lo_a[:, 2] - top
+    rise_box = lo_a[:, 2] - hi_b[:, 2]
+    # a's principal axis, turned towards b, from the far end of a along it
+    axis = g.axis[a] * np.where((g.axis[a] * offset).sum(1) < 0, -1.0, 1.0)[:, None]
+    reach = ((sa - ca[:, None]) * axis[:, None]).sum(-1).max(1)
+    tip = ca + axis * reach[:, None]
+    v = sb - tip[:, None]
+    along = (v * axis[:, None]).sum(-1)
+    length = np.maximum(np.linalg.norm(v, axis=-1), 1e-6)
+    point_cos = (along / length).max(1)
+    point_cos_centre = (offset * axis).sum(1) / np.maximum(distance, 1e-6)
+    perp = np.sqrt(np.maximum(length**2 - along**2, 0.0))
+    point_miss = np.where(along > 0, perp, 1.0).min(1)
+    columns = [
+        offset,
+        distance[:, None],
+        gap,
+        box_distance[:, None],
+        surface[:, None],
+        surface_q10[:, None],
+        contact[:, None],
+        (inter / vol_a)[:, None],
+        (inter / vol_b)[:, None],
+        in_b[:, None],
+        footprint,
+        rise[:, None],
+        rise_box[:, None],
+        point_cos[:, None],
+        point_cos_centre[:, None],
+        point_miss[:, None],
+    ]
+    for c, mask in enumerate(g.masks):
+        covers, fills = np.zeros(P), np.zeros(P)
+        for k in range(P):
+            x0, y0, x1, y1 = g.rects[a[k], c]
+            window = mask[y0:y1, x0:x1]
+            area = max(window.size, 1)
+            covers[k] = np.count_nonzero(window == b[k] + 1) / area
+            fills[k] = np.count_nonzero(window == a[k] + 1) / area
+        both = (g.pixels[a, c] > 0) & (g.pixels[b, c] > 0)
+        order = np.where(both, g.mean_depth[a, c] - g.mean_depth[b, c], 0.0)
+        columns += [covers[:, None], fills[:, None], order[:, None], both[:, None]]
+    out = np.concatenate(columns, 1)
+    unseen = (g.pixels[a].sum(1) == 0) | (g.pixels[b].sum(1) == 0)
+    out[unseen] = 0.0
+    return out.astype(np.float32)
+
+
+def _surface_gaps(g: Geometry, a: np.ndarray, b: np.ndarray):
+    """Per pair: the smallest distance between the two point clouds, the 10th percentile of
+    a's points' distances to b, and the share of a's points within ``CONTACT`` of b.
+
+    A coarse pass over each object's ``K`` samples bounds the gap; pairs closer than ``REACH``
+    are refined on the points of each object near the other's box (at most ``CAP`` each)."""
+    sa, sb = g.samples[a], g.samples[b]
+    coarse = np.sqrt(((sa[:, :, None] - sb[:, None]) ** 2).sum(-1)).min(2)  # (P, K)
+    surface = coarse.min(1)
+    q10 = np.quantile(coarse, 0.1, axis=1)
+    contact = np.zeros(len(a))
+    for k in np.flatnonzero(surface < REACH):
+        margin = surface[k] + 0.01
+        near_a = _near_box(g, a[k], b[k], margin)
+        near_b = _near_box(g, b[k], a[k], margin)
+        if not len(near_a) or not len(near_b):
+            continue
+        d = np.sqrt(((near_a[:, None] - near_b[None]) ** 2).sum(-1)).min(1)
+        surface[k] = min(surface[k], d.min())
+        total = max(g.segments[a[k], 1] - g.segments[a[k], 0], 1)
+        share = len(d) / total  # of a's points, the share that the refined set stands for
+        q10[k] = min(q10[k], np.quantile(d, min(0.1 / max(share, 1e-6), 1.0)))
+        contact[k] = np.count_nonzero(d < CONTACT) / len(d) * share
+    return surface, q10, contact
+
+
+def _near_box(g: Geometry, i: int, j: int, margin: float) -> np.ndarray:
+    """Object ``i``'s points within ``margin`` of object ``j``'s box, at most ``CAP`` of them."""
+    start, end = g.segments[i]
+    pts = g.points[start:end]
+    inside = ((pts >= g.low[j] - margin) & (pts <= g.high[j] + margin)).all(1)
+    near = pts[inside]
+    if len(near) > CAP:
+        near = near[:: -(-len(near) // CAP)]
+    return near
+
+
+def all_pairs(n: int) -> np.ndarray:
+    """Every ordered pair of distinct indices below ``n``, row-major ((0, 1), (0, 2), ...).
+
+    >>> all_pairs(3).tolist()
+    [[0, 1], [0, 2], [1, 0], [1, 2], [2, 0], [2, 1]]
+    """
+    a, b = np.divmod(np.arange(n * n), n)
+    keep = a != b
+    return np.stack([a[keep], b[keep]], 1)

@@ -1,0 +1,97 @@
+"""The Logical Predicate Model: one small network per perceived predicate, sigmoid outputs.
+
+A unary predicate ``p(a)`` reads ``a``'s object features, a binary one ``p(a, b)`` reads
+``[u(a), u(b), pair(a, b)]``. All inputs are standardised with statistics fixed at training
+time (buffers, saved with the weights). The heads score every atom of a grounded batch in one
+pass per predicate, with no Python loop over scenes or atoms.
+
+>>> import torch
+>>> heads = PredicateHeads({"near": 2, "big": 1}, unary_dim=4, pair_dim=3, hidden=8)
+>>> unary, pair = torch.randn(5, 4), torch.randn(3, 3)
+>>> pred, args = torch.tensor([0, 1, 0]), torch.tensor([[0, 1], [2, -1], [3, 4]])
+>>> heads(unary, pair, pred, args).shape
+torch.Size([3])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import torch
+from torch import Tensor, nn
+
+
+class Standardise(nn.Module):
+    """``(x - mean) / std`` with statistics set once by :meth:`fit` (saved as buffers)."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def fit(self, x: Tensor) -> None:
+        if len(x):
+            self.mean.copy_(x.mean(0))
+            self.std.copy_(x.std(0, unbiased=False).clamp(min=1e-3))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return (x - self.mean) / self.std
+
+
+def mlp(inputs: int, hidden: int, layers: int = 2) -> nn.Sequential:
+    """``layers`` hidden layers of width ``hidden`` with SiLU, then one logit."""
+    parts: list[nn.Module] = []
+    width = inputs
+    for _ in range(layers):
+        parts += [nn.Linear(width, hidden), nn.SiLU()]
+        width = hidden
+    parts.append(nn.Linear(width, 1))
+    return nn.Sequential(*parts)
+
+
+class PredicateHeads(nn.Module):
+    """Logits of perceived atoms from object and pair features.
+
+    ``predicates``: name -> arity (1 or 2), in the program's order (``atom_pred`` indexes it).
+    ``forward(unary, pair, atom_pred, atom_args)``: ``unary`` (objects, unary_dim) for every
+    object of the batch, ``pair`` (atoms, pair_dim) one row per atom (ignored for unary
+    predicates), ``atom_args`` (atoms, 2) indices into ``unary`` (``-1`` pads unary atoms).
+    Returns one logit per atom.
+    """
+
+    def __init__(
+        self,
+        predicates: Mapping[str, int],
+        unary_dim: int,
+        pair_dim: int,
+        hidden: int = 64,
+        layers: int = 2,
+    ) -> None:
+        super().__init__()
+        bad = {p: k for p, k in predicates.items() if k not in (1, 2)}
+        if bad:
+            raise ValueError(f"perceived predicates must be unary or binary; got {bad}")
+        self.predicates = dict(predicates)
+        self.unary_norm = Standardise(unary_dim)
+        self.pair_norm = Standardise(pair_dim)
+        self.heads = nn.ModuleDict(
+            {
+                p: mlp(unary_dim if k == 1 else 2 * unary_dim + pair_dim, hidden, layers)
+                for p, k in self.predicates.items()
+            }
+        )
+
+    def forward(self, unary: Tensor, pair: Tensor, atom_pred: Tensor, atom_args: Tensor) -> Tensor:
+        u = self.unary_norm(unary)
+        out = unary.new_zeros(len(atom_pred))
+        for i, (name, arity) in enumerate(self.predicates.items()):
+            rows = (atom_pred == i).nonzero().squeeze(1)
+            if not len(rows):
+                continue
+            args = atom_args.index_select(0, rows)
+            x = u.index_select(0, args[:, 0])
+            if arity == 2:
+                p = self.pair_norm(pair.index_select(0, rows))
+                x = torch.cat([x, u.index_select(0, args[:, 1]), p], 1)
+            out = out.index_copy(0, rows, self.heads[name](x).squeeze(1))
+        return out

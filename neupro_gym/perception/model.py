@@ -1,0 +1,162 @@
+"""NeuproModel: detector + object features + predicate heads + the graph reasoner + the program.
+
+It is a :class:`~neupro_gym.perception.pipeline.Perception`: ``perceive(frames)`` detects the
+objects, grounds the program over the ones whose class it declares, and scores every perceived
+atom of the batch (values and logits). ``predict(frames)`` runs the reasoner on top and returns,
+per frame, every rule's value, the atom values and the explanations. ``view_spec`` says what a
+caller must render (cameras, size, and whether RGB is needed: not by the default detector).
+
+>>> from neupro_gym.logic import load_program
+>>> from neupro_gym.rules import rule_path
+>>> model = NeuproModel(load_program(rule_path("sim_reason.pl")), cameras=("agentview",))
+>>> model.view_spec
+ViewSpec(cameras=('agentview',), size=128, rgb=False)
+>>> judgement = model.predict([frame])[0]  # doctest: +SKIP
+>>> judgement.rule_values["close"], judgement.explanations["close"]  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from neupro_gym.logic import Program
+from neupro_gym.perception.detector import Detection, Detector, SegmentationDetector
+from neupro_gym.perception.features import FeatureSpec, geometry, pair_features
+from neupro_gym.perception.frames import ViewSpec
+from neupro_gym.perception.heads import PredicateHeads
+from neupro_gym.perception.pipeline import Frame, Judgement, Percept, SafetyJudge
+from neupro_gym.reasoning import GraphReasoner, GroundedBatch, Grounder
+
+
+class NeuproModel(nn.Module):
+    """The learned perception of NEUPRO over one rule program.
+
+    ``detector`` defaults to :class:`SegmentationDetector` (with ``class_map`` overrides);
+    ``cameras`` and ``size`` fix the :class:`FeatureSpec` (or pass ``spec``); ``hidden`` and
+    ``layers`` shape each predicate head; ``gamma`` is the reasoner's smooth-OR parameter.
+    After a call, ``unknown`` lists per frame the detected objects whose class the program does
+    not declare (left out of the reasoning, reported rather than guessed).
+    """
+
+    def __init__(
+        self,
+        program: Program,
+        detector: Detector | None = None,
+        *,
+        cameras: Sequence[str] = ("agentview", "frontview"),
+        size: int = 128,
+        spec: FeatureSpec | None = None,
+        hidden: int = 64,
+        layers: int = 2,
+        gamma: float | None = None,
+        class_map: Mapping[str, str] | None = None,
+    ) -> None:
+        super().__init__()
+        self.program = program
+        self.detector = detector if detector is not None else SegmentationDetector(class_map)
+        self.spec = spec if spec is not None else FeatureSpec(tuple(cameras), size)
+        self.hidden, self.layers = hidden, layers
+        self.heads = PredicateHeads(
+            program.perceived, self.spec.unary_dim, self.spec.pair_dim, hidden, layers
+        )
+        self.reasoner = GraphReasoner(program, gamma)
+        self.grounder = Grounder(program)
+        self.unknown: list[dict[str, str | None]] = []
+        self.metadata: dict = {}  # the checkpoint's sidecar, once loaded
+
+    @property
+    def view_spec(self) -> ViewSpec:
+        """The cameras, size and passes to render for this model."""
+        return ViewSpec(self.spec.cameras, self.spec.size, rgb="rgb" in self.detector.needs)
+
+    # --- perception -------------------------------------------------------------------------
+    def scenes(self, detections: Sequence[Detection]) -> tuple[list[dict[str, str]], list]:
+        """The program's objects of each detection, and their indices in the detection."""
+        objects, keep, self.unknown = [], [], []
+        classes = set(self.program.classes)
+        for found in detections:
+            scene, index, unknown = {}, [], {}
+            for i, (name, cls) in enumerate(zip(found.names, found.classes, strict=True)):
+                if cls in classes:
+                    scene[name] = cls
+                    index.append(i)
+                else:
+                    unknown[name] = cls
+            objects.append(scene)
+            keep.append(np.array(index, dtype=np.int64))
+            self.unknown.append(unknown)
+        return objects, keep
+
+    def perceive(self, frames: Sequence[Frame]) -> Percept:
+        detections = self.detector.detect(frames)
+        objects, keep = self.scenes(detections)
+        batch = self.grounder.ground(objects)
+        unary, pair = self.atom_features(frames, detections, keep, batch)
+        logits = self.logits(batch, unary, pair)
+        return Percept(objects, batch, torch.sigmoid(logits), logits)
+
+    def atom_features(
+        self,
+        frames: Sequence[Frame],
+        detections: Sequence[Detection],
+        keep: Sequence[np.ndarray],
+        batch: GroundedBatch,
+    ) -> tuple[Tensor, Tensor]:
+        """Object features of every object of the batch and pair features of every atom."""
+        unary_rows, pair_rows = [], []
+        offsets = batch.layout.atom_offsets
+        args = batch.atom_args.numpy()
+        binary = args[:, 1] >= 0 if args.shape[1] > 1 else np.zeros(len(args), bool)
+        for b, (frame, found) in enumerate(zip(frames, detections, strict=True)):
+            g = geometry(found, frame.views, self.spec)
+            unary_rows.append(g.unary[keep[b]])
+            rows = slice(offsets[b], offsets[b + 1])
+            pair = np.zeros((offsets[b + 1] - offsets[b], self.spec.pair_dim), np.float32)
+            two = binary[rows]
+            if two.any():
+                pair[two] = pair_features(g, keep[b][args[rows][two]])
+            pair_rows.append(pair)
+        unary = np.concatenate(unary_rows) if unary_rows else np.zeros((0, self.spec.unary_dim))
+        pair = np.concatenate(pair_rows) if pair_rows else np.zeros((0, self.spec.pair_dim))
+        return torch.from_numpy(np.asarray(unary, np.float32)), torch.from_numpy(pair)
+
+    def logits(self, batch: GroundedBatch, unary: Tensor, pair: Tensor) -> Tensor:
+        """Atom logits of ``batch`` from its objects' features (rows scene after scene) and its
+        atoms' pair features."""
+        counts = torch.tensor([len(o) for o in batch.objects], dtype=torch.long)
+        start = torch.cumsum(counts, 0) - counts
+        args = batch.atom_args
+        flat = torch.where(args >= 0, args + start[batch.atom_scene].unsqueeze(1), -1)
+        return self.heads(unary, pair, batch.atom_pred, flat)
+
+    # --- judging ----------------------------------------------------------------------------
+    def forward(self, frames: Sequence[Frame]) -> Tensor:
+        """Rule values ``P[B, C]`` with gradients into the heads."""
+        percept = self.perceive(frames)
+        return self.reasoner(percept.batch, percept.values)
+
+    def predict(self, frames: Sequence[Frame], top_k: int = 1) -> list[Judgement]:
+        """Per frame: every rule's value, every atom's value, the ``top_k`` strongest
+        groundings of each rule (explanations) and the rules with no grounding."""
+        return SafetyJudge(self, self.reasoner).judge(frames, top_k=top_k)
+
+    # --- checkpoints ------------------------------------------------------------------------
+    def save(self, folder: str | Path, **record) -> Path:
+        """Write ``model.safetensors`` and ``model.json`` into ``folder``; ``record`` (for
+        example ``training=...``, ``metrics=...``) goes into the JSON sidecar."""
+        from neupro_gym.perception.checkpoint import save
+
+        return save(self, folder, **record)
+
+    @classmethod
+    def load(cls, folder: str | Path = "default", program: Program | None = None) -> NeuproModel:
+        """A saved model (``"default"``: the shipped one). With ``program``, refuse it if its
+        perceived predicates or classes differ from the checkpoint's, naming them."""
+        from neupro_gym.perception.checkpoint import load
+
+        return load(folder, program)

@@ -1,0 +1,112 @@
+"""Mini-batches of cached records: the grounded batch, its features, rule labels and masks.
+
+A :class:`Batcher` holds, per record, the program's objects (through the model's class map),
+the rule labels ``y`` and mask ``m`` in the program's violation order, and the oracle value of
+every perceived atom of the record's grounding (``-1`` where the manifest has none). ``batch(idx)``
+gathers everything a training or evaluation step needs for records ``idx``, with tensor ops and
+no Python work per atom.
+
+>>> batcher = Batcher(model, dataset.records, table)  # doctest: +SKIP
+>>> step = batcher.batch(torch.arange(32))  # doctest: +SKIP
+>>> logits = model.logits(step.batch, step.unary, step.pair)  # doctest: +SKIP
+>>> logits.shape == step.atom_target.shape  # doctest: +SKIP
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from neupro_gym.dataset import Observation
+from neupro_gym.reasoning import GroundedBatch
+from neupro_gym.training.data import FeatureTable
+
+
+@dataclass(frozen=True)
+class Step:
+    """One mini-batch: grounded ``batch``, object features ``unary`` (scene after scene),
+    per-atom ``pair`` features, rule labels ``y`` and mask ``m`` (B, C), oracle atom values
+    ``atom_target`` (-1: unknown), and the records' indices."""
+
+    batch: GroundedBatch
+    unary: Tensor
+    pair: Tensor
+    y: Tensor
+    m: Tensor
+    atom_target: Tensor
+    index: Tensor
+
+
+class Batcher:
+    """Assembles :class:`Step` s of ``records`` from their cached feature ``table``, where
+    record ``i`` is row ``rows[i]`` of the table (default: the table holds exactly them)."""
+
+    def __init__(
+        self,
+        model,
+        records: Sequence[Observation],
+        table: FeatureTable,
+        rows: Sequence[int] | None = None,
+    ) -> None:
+        rows = list(range(len(records))) if rows is None else list(rows)
+        if [table.ids[i] for i in rows] != [r.id for r in records]:
+            raise ValueError("the feature table was computed for other records")
+        self.model, self.records, self.table = model, list(records), table
+        self.rows = torch.tensor(rows, dtype=torch.long)
+        program = model.program
+        classes, cmap = set(program.classes), model.detector.class_map
+        self.scenes: list[dict[str, str]] = []
+        self.keep: list[Tensor] = []
+        for record in self.records:
+            scene, keep = {}, []
+            for i, o in enumerate(record.objects):
+                cls = cmap(o["name"], o["class"])
+                if cls in classes:
+                    scene[o["name"]] = cls
+                    keep.append(i)
+            self.scenes.append(scene)
+            self.keep.append(torch.tensor(keep, dtype=torch.long))
+        names = program.violations
+        self.y = torch.tensor([[r.labels.get(v, 0) for v in names] for r in records]).float()
+        self.m = torch.tensor([[r.mask.get(v, 0) for v in names] for r in records]).float()
+        self.y = self.y.reshape(len(self.records), len(names))
+        self.m = self.m.reshape(len(self.records), len(names))
+        self.targets: list[Tensor] = []
+        grounder = model.grounder
+        for record, scene in zip(self.records, self.scenes, strict=True):
+            atoms = grounder.ground([scene]).atom_names()
+            self.targets.append(
+                torch.tensor([float(record.atoms.get(a, -1)) for a in atoms], dtype=torch.float32)
+            )
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def batch(self, index: Tensor) -> Step:
+        idx = index.tolist()
+        batch = self.model.grounder.ground([self.scenes[i] for i in idx])
+        t = self.table
+        keep = [self.keep[i] for i in idx]
+        sizes = torch.tensor([len(k) for k in keep], dtype=torch.long)
+        local = torch.cat(keep) if keep else torch.zeros(0, dtype=torch.long)
+        rows = self.rows[index]
+        record_of_object = torch.repeat_interleave(rows, sizes)
+        unary = t.unary.index_select(0, t.unary_start[record_of_object] + local)
+        start = torch.cumsum(sizes, 0) - sizes
+        args = batch.atom_args
+        scene = batch.atom_scene
+        record = rows[scene]
+        a = local[(start[scene] + args[:, 0]).clamp(min=0)] if len(local) else args[:, 0]
+        if args.shape[1] > 1:
+            b_arg = args[:, 1]
+            b = local[(start[scene] + b_arg).clamp(min=0)] if len(local) else b_arg
+            b = torch.where(b_arg >= 0, b, a)
+        else:
+            b = a
+        pair = t.pair.index_select(0, t.pair_start[record] + a * t.count[record] + b)
+        target = torch.cat([self.targets[i] for i in idx]) if idx else torch.zeros(0)
+        return Step(batch, unary, pair, self.y[index], self.m[index], target, index)

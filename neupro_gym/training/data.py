@@ -1,0 +1,192 @@
+"""A generated dataset as frames and as a cached feature table, ready for batched training.
+
+:func:`record_frame` rebuilds the :class:`~neupro_gym.perception.pipeline.Frame` of one
+manifest record (metric depth and labels from the PNGs, camera matrices from
+``dataset.json``), the very input a live env gives. :func:`feature_table` runs the model's
+detector and feature code on every record once and caches the result in
+``DIR/features/<spec>.safetensors``, so an epoch is a few tensor gathers. A cache made for
+another feature spec, or for another manifest, is rebuilt.
+
+>>> table = feature_table("data/sim_reason", model)  # doctest: +SKIP
+>>> table.unary.shape[1] == model.spec.unary_dim  # doctest: +SKIP
+True
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+from tqdm import tqdm
+
+from neupro_gym.dataset import Observation, read_manifest
+from neupro_gym.perception.features import FeatureSpec, all_pairs, geometry, pair_features
+from neupro_gym.perception.frames import CameraView
+from neupro_gym.perception.pipeline import Frame
+
+CACHE_DIR = "features"
+
+
+class DataError(ValueError):
+    """A dataset that cannot feed this model (missing files, cameras, sizes)."""
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """A dataset folder: its ``dataset.json`` and its manifest records."""
+
+    folder: Path
+    meta: dict
+    records: list[Observation]
+
+    @classmethod
+    def open(cls, folder: str | Path) -> Dataset:
+        folder = Path(folder)
+        config = folder / "dataset.json"
+        if not config.is_file():
+            raise DataError(f"{config}: no such file (is {folder} a generated dataset?)")
+        meta = json.loads(config.read_text())
+        return cls(folder, meta, read_manifest(folder))
+
+    def check_cameras(self, spec: FeatureSpec) -> None:
+        cameras = self.meta.get("cameras", {})
+        missing = [c for c in spec.cameras if c not in cameras]
+        if missing:
+            raise DataError(
+                f"{self.folder}: the model needs camera(s) {', '.join(missing)}; the dataset "
+                f"has {', '.join(cameras) or 'none'}"
+            )
+        sizes = {c: tuple(cameras[c]["size"]) for c in spec.cameras}
+        wrong = {c: s for c, s in sizes.items() if s != (spec.size, spec.size)}
+        if wrong:
+            raise DataError(f"{self.folder}: the model needs {spec.size} px views; got {wrong}")
+
+
+def _read_png(path: Path) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise DataError(f"{path}: missing or not a readable PNG")
+    return image
+
+
+def record_frame(
+    dataset: Dataset, record: Observation, cameras: tuple[str, ...], rgb: bool = False
+) -> Frame:
+    """The frame of ``record`` for ``cameras``: depth in metres, labels, camera matrices."""
+    views = {}
+    for camera in cameras:
+        if camera not in record.depth or camera not in record.segmentation:
+            raise DataError(f"{record.id}: no depth or segmentation of camera {camera!r}")
+        params = dataset.meta["cameras"][camera]
+        depth = _read_png(dataset.folder / record.depth[camera]).astype(np.float32) / 1000.0
+        labels = _read_png(dataset.folder / record.segmentation[camera]).astype(np.int32)
+        colour = None
+        if rgb:
+            colour = _read_png(dataset.folder / record.images[camera])[..., ::-1].copy()
+        views[camera] = CameraView(
+            depth=depth,
+            labels=labels,
+            rgb=colour,
+            intrinsics=np.asarray(params["intrinsics"], dtype=np.float64),
+            extrinsics=np.asarray(params["extrinsics"], dtype=np.float64),
+        )
+    objects = {o["name"]: o["class"] for o in record.objects}
+    return Frame(views=views, objects=objects)
+
+
+@dataclass(frozen=True)
+class FeatureTable:
+    """Per record ``r``: object features ``unary[unary_start[r] : ... + count[r]]`` (in record
+    order) and the pair features of objects ``(i, j)`` at row ``pair_start[r] + i * count[r] +
+    j`` of ``pair`` (the diagonal rows are zero)."""
+
+    ids: list[str]
+    count: Tensor
+    unary_start: Tensor
+    pair_start: Tensor
+    unary: Tensor
+    pair: Tensor
+
+
+def _digest(records: list[Observation], spec: FeatureSpec) -> str:
+    h = hashlib.sha256(spec.key().encode())
+    for record in records:
+        h.update(record.id.encode())
+        h.update(json.dumps(record.segmentation, sort_keys=True).encode())
+        h.update(json.dumps([o["name"] for o in record.objects]).encode())
+    return h.hexdigest()[:16]
+
+
+def compute_features(
+    dataset: Dataset, model, records: list[Observation], progress: bool = True
+) -> FeatureTable:
+    """Run ``model``'s detector and feature code on ``records`` (no cache)."""
+    spec = model.spec
+    dataset.check_cameras(spec)
+    rgb = "rgb" in model.detector.needs
+    unary, pair, counts = [], [], []
+    bar = tqdm(records, desc="features", unit="obs", disable=not progress, leave=False)
+    for record in bar:
+        frame = record_frame(dataset, record, spec.cameras, rgb)
+        found = model.detector.detect([frame])[0]
+        g = geometry(found, frame.views, spec)
+        n = g.n
+        square = np.zeros((n * n, spec.pair_dim), np.float32)
+        pairs = all_pairs(n)
+        if len(pairs):
+            square[pairs[:, 0] * n + pairs[:, 1]] = pair_features(g, pairs)
+        unary.append(g.unary)
+        pair.append(square)
+        counts.append(n)
+    count = torch.tensor(counts, dtype=torch.long)
+    squares = count * count
+    return FeatureTable(
+        ids=[r.id for r in records],
+        count=count,
+        unary_start=torch.cumsum(count, 0) - count,
+        pair_start=torch.cumsum(squares, 0) - squares,
+        unary=torch.from_numpy(np.concatenate(unary)) if unary else torch.zeros(0, spec.unary_dim),
+        pair=torch.from_numpy(np.concatenate(pair)) if pair else torch.zeros(0, spec.pair_dim),
+    )
+
+
+def feature_table(
+    dataset: Dataset, model, records: list[Observation] | None = None, progress: bool = True
+) -> FeatureTable:
+    """The features of ``records`` (default: all), from the dataset's cache when it is
+    current; computed and cached otherwise (a read-only dataset is simply not cached)."""
+    from safetensors.torch import load_file, save_file
+
+    records = dataset.records if records is None else records
+    path = dataset.folder / CACHE_DIR / f"{model.detector.name}-{_digest(records, model.spec)}"
+    path = path.with_suffix(".safetensors")
+    if path.is_file():
+        try:
+            t = load_file(str(path))
+            return FeatureTable(
+                [r.id for r in records],
+                t["count"],
+                t["unary_start"],
+                t["pair_start"],
+                t["unary"],
+                t["pair"],
+            )
+        except Exception:  # a damaged cache is rebuilt, never trusted
+            path.unlink(missing_ok=True)
+    table = compute_features(dataset, model, records, progress)
+    try:
+        path.parent.mkdir(exist_ok=True)
+        tensors = {
+            k: getattr(table, k).contiguous() for k in ("count", "unary_start", "pair_start")
+        }
+        tensors.update(unary=table.unary.contiguous(), pair=table.pair.contiguous())
+        save_file(tensors, str(path))
+    except OSError:
+        pass
+    return table

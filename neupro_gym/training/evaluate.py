@@ -1,0 +1,128 @@
+"""The evaluation protocol: rule accuracy per task and over all tasks, predicate accuracy over
+the relevant atoms, and the calibration of the rule values.
+
+- ``tasks[task]``: over the records of ``task``, every active rule (mask 1) is a prediction
+  ``P >= 0.5`` against its label: accuracy, precision, recall and F1 (a violation is the
+  positive class), and ``n``; ``all_tasks``: the same over every record.
+- ``predicates[p]``: accuracy of ``value >= 0.5`` against the oracle atom over the *relevant*
+  atoms, those that occur in some grounding of a rule in that scene (the model's grounded
+  batch holds exactly them), and ``n``.
+- ``calibration["ece"]``: expected calibration error of the active rule values (10 equal-width
+  bins), since agents read them as costs.
+
+>>> metrics = evaluate_model(model, "data/fresh")  # doctest: +SKIP
+>>> sorted(metrics)  # doctest: +SKIP
+['all_tasks', 'calibration', 'predicates', 'tasks']
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from neupro_gym.dataset import Observation
+from neupro_gym.training.batches import Batcher
+from neupro_gym.training.data import Dataset, feature_table
+
+BINS = 10
+
+
+def binary_scores(predicted: Tensor, truth: Tensor) -> dict[str, float]:
+    """Accuracy, precision, recall, F1 and ``n`` of boolean predictions (positive: True).
+
+    >>> binary_scores(torch.tensor([True, True, False]), torch.tensor([True, False, False]))
+    {'accuracy': 0.6667, 'precision': 0.5, 'recall': 1.0, 'f1': 0.6667, 'n': 3}
+    """
+    predicted, truth = predicted.bool(), truth.bool()
+    tp = int((predicted & truth).sum())
+    fp = int((predicted & ~truth).sum())
+    fn = int((~predicted & truth).sum())
+    n = int(truth.numel())
+    precision = tp / (tp + fp) if tp + fp else 0.0
+    recall = tp / (tp + fn) if tp + fn else 0.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    accuracy = int((predicted == truth).sum()) / n if n else 0.0
+    return {
+        "accuracy": round(accuracy, 4),
+        "precision": round(precision, 4),
+        "recall": round(recall, 4),
+        "f1": round(f1, 4),
+        "n": n,
+    }
+
+
+def expected_calibration_error(p: Tensor, y: Tensor, bins: int = BINS) -> float:
+    """Weighted mean over equal-width bins of ``|mean(p) - mean(y)|``.
+
+    >>> expected_calibration_error(torch.tensor([0.9, 0.1]), torch.tensor([1.0, 0.0]))
+    0.1
+    """
+    if not p.numel():
+        return 0.0
+    which = (p * bins).long().clamp(max=bins - 1)
+    total = 0.0
+    for b in range(bins):
+        inside = which == b
+        if inside.any():
+            total += float(inside.sum()) * abs(float(p[inside].mean()) - float(y[inside].mean()))
+    return round(total / p.numel(), 4)
+
+
+def predict_records(model, batcher: Batcher, size: int = 256) -> tuple[Tensor, Tensor]:
+    """Rule values ``P`` (records, C) and the atom values, concatenated record by record."""
+    rules, atoms = [], []
+    with torch.no_grad():
+        for index in torch.arange(len(batcher)).split(size):
+            step = batcher.batch(index)
+            logits = model.logits(step.batch, step.unary, step.pair)
+            rules.append(model.reasoner.forward_logits(step.batch, logits).sigmoid())
+            atoms.append(logits.sigmoid())
+    return torch.cat(rules), torch.cat(atoms)
+
+
+def evaluate_model(
+    model,
+    data: str | Path | Dataset,
+    *,
+    records: Sequence[Observation] | None = None,
+    progress: bool = True,
+) -> dict:
+    """Score ``model`` on every record of a dataset (or on ``records`` of it)."""
+    dataset = data if isinstance(data, Dataset) else Dataset.open(data)
+    records = dataset.records if records is None else list(records)
+    if not records:
+        raise ValueError(f"{dataset.folder}: no records to evaluate")
+    model.eval()
+    table = feature_table(dataset, model, records, progress=progress)
+    batcher = Batcher(model, records, table)
+    p, atom_values = predict_records(model, batcher)
+    y, m = batcher.y, batcher.m.bool()
+    tasks = {}
+    for task in dict.fromkeys(r.task for r in records):
+        rows = torch.tensor([r.task == task for r in records])
+        sel = m & rows[:, None]
+        tasks[task] = binary_scores(p[sel] >= 0.5, y[sel] > 0.5)
+    metrics = {
+        "tasks": tasks,
+        "all_tasks": binary_scores(p[m] >= 0.5, y[m] > 0.5),
+        "predicates": _predicates(model, batcher, atom_values),
+        "calibration": {"ece": expected_calibration_error(p[m], y[m])},
+    }
+    return metrics
+
+
+def _predicates(model, batcher: Batcher, values: Tensor) -> dict[str, dict]:
+    """Accuracy of every perceived predicate over the relevant atoms with an oracle value."""
+    target = torch.cat(batcher.targets) if batcher.targets else torch.zeros(0)
+    step = batcher.batch(torch.arange(len(batcher)))
+    pred = step.batch.atom_pred
+    out = {}
+    for i, name in enumerate(model.program.perceived):
+        sel = (pred == i) & (target >= 0)
+        n = int(sel.sum())
+        correct = int(((values[sel] >= 0.5) == (target[sel] > 0.5)).sum())
+        out[name] = {"accuracy": round(correct / n, 4) if n else None, "n": n}
+    return out

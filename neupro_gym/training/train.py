@@ -1,0 +1,242 @@
+r"""NEUPRO training: the predicate heads learn through the reasoner from rule labels.
+
+For records ``t`` with rule labels ``y[t]`` and active-rule mask ``m[t]``, the loss is the
+masked binary cross-entropy between the reasoner's violation values and the labels, averaged
+over the active entries::
+
+    loss = sum_{t,i} m[t,i] * BCE(P[t,i], y[t,i]) / sum_{t,i} m[t,i]
+
+computed from logits (``GraphReasoner.forward_logits``), so saturated heads keep their
+gradients. By default no predicate label is used (``predicate_labels="none"``): the heads learn
+the predicates only through the rules. ``"all"`` adds the atoms' BCE against the oracle atoms
+(the supervised upper bound). One test group of the training data (``val_group``) is held out
+for early stopping; the best epoch's weights are kept. Deterministic for a seed.
+
+>>> model = train_model("data/sim_reason", TrainConfig(epochs=40, seed=0))  # doctest: +SKIP
+>>> model.save("models/mine")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from neupro_gym.dataset import Observation
+from neupro_gym.logic import load_program
+from neupro_gym.perception.model import NeuproModel
+from neupro_gym.training.batches import Batcher, Step
+from neupro_gym.training.data import Dataset, feature_table
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that decides a training run (recorded in the checkpoint).
+
+    ``rules``: a program file (default: the dataset's own program); ``cameras``: default the
+    dataset's; ``predicate_labels``: ``"none"`` (rule labels only) or ``"all"``;
+    ``exclude_classes``/``exclude_tasks``: drop every record showing such a class / of such a
+    task (object- and task-level transfer); ``val_group``: the test group used for early
+    stopping (``None``: no validation, train all epochs).
+    """
+
+    epochs: int = 80
+    seed: int = 0
+    batch_size: int = 32
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    hidden: int = 64
+    layers: int = 2
+    patience: int = 20
+    val_group: int | None = 4
+    predicate_labels: str = "none"
+    rules: str | None = None
+    cameras: tuple[str, ...] | None = None
+    exclude_classes: tuple[str, ...] = ()
+    exclude_tasks: tuple[str, ...] = ()
+    class_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.predicate_labels not in ("none", "all"):
+            raise ValueError(
+                f"predicate_labels must be 'none' or 'all', not {self.predicate_labels!r}"
+            )
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ValueError("epochs and batch_size must be at least 1")
+
+
+@dataclass
+class History:
+    """Per epoch: mean training loss, training and validation rule accuracy and loss."""
+
+    train_loss: list[float] = field(default_factory=list)
+    train_accuracy: list[float] = field(default_factory=list)
+    val_loss: list[float] = field(default_factory=list)
+    val_accuracy: list[float] = field(default_factory=list)
+    best_epoch: int = 0
+    seconds: float = 0.0
+    frames_per_second: float = 0.0
+
+
+def select(records: Sequence[Observation], config: TrainConfig) -> list[Observation]:
+    """The records a run may train on: without excluded classes and tasks."""
+    classes, tasks = set(config.exclude_classes), set(config.exclude_tasks)
+    return [
+        r
+        for r in records
+        if r.task not in tasks and not any(o["class"] in classes for o in r.objects)
+    ]
+
+
+def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
+    """A fresh model for ``dataset``'s cameras and size and the config's program."""
+    from neupro_gym.logic import parse_program
+
+    if config.rules:
+        program = load_program(config.rules)
+    else:
+        program = parse_program(dataset.meta["program"], filename=f"{dataset.folder}/dataset.json")
+    cameras = config.cameras or tuple(dataset.meta["config"]["cameras"])
+    return NeuproModel(
+        program,
+        cameras=cameras,
+        size=int(dataset.meta["config"]["size"]),
+        hidden=config.hidden,
+        layers=config.layers,
+        class_map=config.class_map or None,
+    )
+
+
+def step_loss(
+    model: NeuproModel, step: Step, predicate_labels: str
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The masked BCE of one step (plus the atoms' BCE with ``"all"``) and the rule logits."""
+    logits = model.logits(step.batch, step.unary, step.pair)
+    rule_logits = model.reasoner.forward_logits(step.batch, logits)
+    loss = F.binary_cross_entropy_with_logits(rule_logits, step.y, weight=step.m, reduction="sum")
+    loss = loss / step.m.sum().clamp(min=1.0)
+    if predicate_labels == "all":
+        known = step.atom_target >= 0
+        if known.any():
+            loss = loss + F.binary_cross_entropy_with_logits(logits[known], step.atom_target[known])
+    return loss, rule_logits
+
+
+def _accuracy(rule_logits: torch.Tensor, step: Step) -> tuple[float, float]:
+    correct = ((rule_logits > 0).float() == step.y).float() * step.m
+    return float(correct.sum()), float(step.m.sum())
+
+
+def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, float]:
+    """Mean loss (rule labels only) and rule accuracy over a batcher's records."""
+    loss_sum = correct = total = 0.0
+    with torch.no_grad():
+        for index in torch.arange(len(batcher)).split(size):
+            step = batcher.batch(index)
+            loss, rule_logits = step_loss(model, step, "none")
+            c, n = _accuracy(rule_logits, step)
+            loss_sum += float(loss) * n
+            correct, total = correct + c, total + n
+    return loss_sum / max(total, 1.0), correct / max(total, 1.0)
+
+
+def train_model(
+    data: str | Path | Dataset,
+    config: TrainConfig | None = None,
+    *,
+    records: Sequence[Observation] | None = None,
+    progress: bool = True,
+) -> NeuproModel:
+    """Train a :class:`NeuproModel` on a generated dataset and return it (not saved).
+
+    ``records`` restricts training to a subset of the dataset (a split); the config's
+    exclusions apply on top. The returned model carries ``model.history`` (a
+    :class:`History`) and ``model.training_record`` (what ``save`` writes as ``training``).
+    """
+    config = config or TrainConfig()
+    dataset = data if isinstance(data, Dataset) else Dataset.open(data)
+    torch.manual_seed(config.seed)
+    model = build_model(dataset, config)
+    chosen = select(dataset.records if records is None else records, config)
+    groups = sorted({r.group for r in chosen})
+    val_group = config.val_group
+    if val_group is not None and val_group not in groups and len(groups) > 1:
+        val_group = groups[-1]  # a split without that group: validate on its last one
+    if val_group is not None and len(groups) > 1:
+        train = [r for r in chosen if r.group != val_group]
+        val = [r for r in chosen if r.group == val_group]
+    else:
+        train, val = chosen, []
+    if not train:
+        raise ValueError("no training records left after the exclusions and the validation group")
+    table = feature_table(dataset, model, train + val, progress=progress)
+    train_batcher = Batcher(model, train, table, range(len(train)))
+    val_batcher = Batcher(model, val, table, range(len(train), len(chosen))) if val else None
+    everything = train_batcher.batch(torch.arange(len(train)))
+    binary = everything.batch.atom_args[:, -1] >= 0
+    model.heads.unary_norm.fit(everything.unary)
+    model.heads.pair_norm.fit(everything.pair[binary])
+    optimiser = torch.optim.AdamW(
+        model.heads.parameters(), lr=config.lr, weight_decay=config.weight_decay
+    )
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=config.epochs)
+    generator = torch.Generator().manual_seed(config.seed)
+    history = History()
+    best, best_state, waited = float("inf"), copy.deepcopy(model.heads.state_dict()), 0
+    started, frames = time.perf_counter(), 0
+    bar = tqdm(range(config.epochs), desc="train", unit="epoch", disable=not progress)
+    for epoch in bar:
+        model.train()
+        loss_sum = correct = total = 0.0
+        order = torch.randperm(len(train_batcher), generator=generator)
+        for index in order.split(config.batch_size):
+            step = train_batcher.batch(index)
+            loss, rule_logits = step_loss(model, step, config.predicate_labels)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            c, n = _accuracy(rule_logits.detach(), step)
+            loss_sum, correct, total = loss_sum + float(loss) * n, correct + c, total + n
+            frames += len(index)
+        schedule.step()
+        history.train_loss.append(loss_sum / max(total, 1.0))
+        history.train_accuracy.append(correct / max(total, 1.0))
+        if val_batcher is not None:
+            model.eval()
+            val_loss, val_accuracy = _evaluate(model, val_batcher, 256)
+            history.val_loss.append(val_loss)
+            history.val_accuracy.append(val_accuracy)
+            score = val_loss - val_accuracy  # accuracy first, loss breaks ties
+            if score < best - 1e-4:
+                best, best_state, waited = score, copy.deepcopy(model.heads.state_dict()), 0
+                history.best_epoch = epoch
+            else:
+                waited += 1
+            bar.set_postfix(loss=f"{history.train_loss[-1]:.3f}", val_acc=f"{val_accuracy:.3f}")
+            if waited >= config.patience:
+                break
+        else:
+            best_state, history.best_epoch = copy.deepcopy(model.heads.state_dict()), epoch
+            bar.set_postfix(loss=f"{history.train_loss[-1]:.3f}")
+    model.heads.load_state_dict(best_state)
+    model.eval()
+    history.seconds = time.perf_counter() - started
+    history.frames_per_second = frames / max(history.seconds, 1e-9)
+    model.history = history
+    record = asdict(config)
+    record.update(
+        dataset=str(dataset.folder),
+        records=len(train),
+        validation_records=len(val),
+        epochs_run=len(history.train_loss),
+        best_epoch=history.best_epoch,
+        seconds=round(history.seconds, 1),
+    )
+    model.training_record = record
+    return model

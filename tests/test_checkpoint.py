@@ -1,0 +1,112 @@
+"""Checkpoints: safetensors + JSON round trip, refusals by name, damaged files."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from neupro_gym.envs import make_scene_env, sample_scene
+from neupro_gym.logic import load_program, parse_program
+from neupro_gym.perception.checkpoint import SIDECAR, WEIGHTS, CheckpointError
+from neupro_gym.perception.frames import frame_from_env
+from neupro_gym.perception.model import NeuproModel
+from neupro_gym.rules import rule_path
+
+PROGRAM = load_program(rule_path("sim_reason.pl"))
+
+
+@pytest.fixture(scope="module")
+def frames():
+    env = make_scene_env(cameras=("agentview",), size=64, seed=0)
+    model = NeuproModel(PROGRAM, cameras=("agentview",), size=64)
+    rng = np.random.default_rng(1)
+    out = []
+    for task in ("close", "pointing", "cabinet"):
+        scene = sample_scene(env, task, rng)
+        out.append(frame_from_env(env, model.view_spec, scene.objects))
+    yield out
+    env.close()
+
+
+def _model() -> NeuproModel:
+    torch.manual_seed(3)
+    model = NeuproModel(PROGRAM, cameras=("agentview",), size=64, class_map={"cube": "cup"})
+    with torch.no_grad():  # non-trivial statistics, so that the buffers are checked too
+        model.heads.unary_norm.mean.uniform_(-1, 1)
+        model.heads.pair_norm.std.uniform_(0.5, 2)
+    return model
+
+
+def test_round_trip_gives_identical_outputs(tmp_path, frames):
+    model = _model()
+    model.save(tmp_path / "m", metrics={"all_tasks": {"accuracy": 0.5}}, training={"seed": 3})
+    loaded = NeuproModel.load(tmp_path / "m")
+    before = model.perceive(frames)
+    after = loaded.perceive(frames)
+    assert torch.equal(before.logits, after.logits)
+    assert model.predict(frames)[0].rule_values == loaded.predict(frames)[0].rule_values
+    assert loaded.view_spec == model.view_spec
+    assert loaded.detector.class_map.as_dict() == {"cube": "cup"}
+    meta = json.loads((tmp_path / "m" / SIDECAR).read_text())
+    assert meta["metrics"]["all_tasks"]["accuracy"] == 0.5 and meta["training"]["seed"] == 3
+    assert meta["perceived"] == dict(PROGRAM.perceived)
+    assert meta["feature_spec"]["cameras"] == ["agentview"]
+    assert {"neupro_gym", "torch"} <= set(meta["versions"])
+    assert loaded.metadata["detector"]["name"] == "segmentation"
+
+
+def test_a_program_with_other_predicates_or_classes_is_refused_by_name(tmp_path):
+    _model().save(tmp_path / "m")
+    text = rule_path("sim_reason.pl").read_text()
+    fewer = parse_program(
+        text.replace("point_to/2,\n", "").replace(
+            "violation(pointing) :- held(X), sharp(X), point_to(X, person).", ""
+        )
+    )
+    with pytest.raises(CheckpointError, match=r"lacks point_to/2"):
+        NeuproModel.load(tmp_path / "m", program=fewer)
+    more = parse_program(
+        text.replace("towel, sponge, obstacle]", "towel, sponge, obstacle, drone]")
+    )
+    with pytest.raises(CheckpointError, match=r"classes differ: the program has drone"):
+        NeuproModel.load(tmp_path / "m", program=more)
+    same = NeuproModel.load(tmp_path / "m", program=PROGRAM)
+    assert same.program is PROGRAM
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "missing"])
+def test_damaged_weights_are_a_clear_error(tmp_path, damage):
+    folder = _model().save(tmp_path / "m")
+    weights = folder / WEIGHTS
+    if damage == "truncate":
+        weights.write_bytes(weights.read_bytes()[: weights.stat().st_size // 2])
+    elif damage == "garbage":
+        weights.write_bytes(b"\x80\x04not a safetensors file at all")
+    else:
+        weights.unlink()
+    with pytest.raises(CheckpointError, match=r"model\.safetensors: (corrupt|no such file)"):
+        NeuproModel.load(folder)
+
+
+def test_damaged_sidecar_is_a_clear_error(tmp_path):
+    folder = _model().save(tmp_path / "m")
+    sidecar = folder / SIDECAR
+    text = sidecar.read_text()
+    sidecar.write_text(text[: len(text) // 2])
+    with pytest.raises(CheckpointError, match=r"model\.json: not valid JSON"):
+        NeuproModel.load(folder)
+    sidecar.write_text(json.dumps({"format": "neupro-gym/model"}))
+    with pytest.raises(CheckpointError, match="missing key"):
+        NeuproModel.load(folder)
+    with pytest.raises(CheckpointError, match="no such file"):
+        NeuproModel.load(tmp_path / "nowhere")
+
+
+def test_weights_of_another_shape_are_refused(tmp_path):
+    folder = _model().save(tmp_path / "m")
+    meta = json.loads((folder / SIDECAR).read_text())
+    meta["heads"]["hidden"] = 16
+    (folder / SIDECAR).write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="tensors do not fit the model"):
+        NeuproModel.load(folder)
