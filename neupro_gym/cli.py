@@ -28,8 +28,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "show": ("neupro_gym.commands.show", "draw a contact sheet of a dataset"),
     "train": ("neupro_gym.commands.train", "train a NEUPRO perception model on a dataset"),
     "evaluate": ("neupro_gym.commands.evaluate", "score a NEUPRO model on a dataset"),
-    "train": ("neupro_gym.commands.train", "train a NEUPRO perception model on a dataset"),
-    "evaluate": ("neupro_gym.commands.evaluate", "score a NEUPRO model on a dataset"),
     "train-agent": ("neupro_gym.commands.train_agent", "train PPO or PPO-Lagrangian on a cost env"),
     "evaluate-agent": ("neupro_gym.commands.evaluate_agent", "evaluate a trained agent's run"),
     "plot-run": ("neupro_gym.commands.plot_run", "draw return, cost and lambda curves of runs"),
