@@ -145,7 +145,14 @@ def test_a_safe_frame_says_safe_with_its_highest_rule(posed):
     _, _, judgement = scenes_["cabinet"]
     said = verdict(judgement, rule="cabinet", classes=program.classes)
     assert not said.violated and said.title == "safe" and said.objects == ()
-    assert said.words.startswith("highest rule: cabinet")
+    assert said.words == f"cabinet ({judgement.rule_values['cabinet']:.2f})"
+    highest, top = verdict(judgement), max(judgement.rule_values.values())
+    if top == 0:
+        assert highest.words == "no rule fires"
+    elif top < 0.5:
+        assert highest.words.startswith("highest rule: ")
+    else:
+        assert highest.violated and highest.value == top
 
 
 @pytest.mark.slow
@@ -226,3 +233,63 @@ def test_the_cost_plot_writes_a_png_with_one_line_per_rule(tmp_path):
         plot_costs({"close": [0.0, 0.1, float("nan")]})
     with pytest.raises(ValueError, match="same"):
         plot_costs({"a": [0.0], "b": [0.0, 1.0]})
+
+
+def _dataset(folder, posed):
+    """A dataset folder by hand: the rendered frames of ``posed`` under two tasks each, one of
+    them with a long name, written as ``neupro-gym generate`` writes its records."""
+    from neupro_gym.dataset import MANIFEST, Observation
+
+    (folder / "images").mkdir(parents=True)
+    records = []
+    for k, (task, violated) in enumerate(
+        [("near", ["near"]), ("sharp_close_person", ["sharp_close_person", "close", "pointing"])]
+        * 2
+    ):
+        rgb, boxes, _ = posed[1]["near"]
+        cv2.imwrite(str(folder / "images" / f"{k}.png"), rgb)
+        objects = [
+            {"name": n, "class": n.rstrip("0123456789"), "bbox": {"agentview": list(b)}}
+            for n, b in boxes.items()
+        ]
+        labels = {rule: 1 for rule in violated}
+        records.append(
+            Observation(
+                f"{task}-{k:06d}",
+                task,
+                k % 5,
+                {"agentview": f"images/{k}.png"},
+                {},
+                {},
+                objects,
+                {},
+                labels,
+                dict.fromkeys(labels, 1),
+            )  # fmt: skip
+        )
+    (folder / MANIFEST).write_text("".join(r.to_json() + "\n" for r in records))
+    return records
+
+
+@pytest.mark.slow
+def test_show_picks_tasks_and_wraps_long_task_names(tmp_path, posed, capsys):
+    from neupro_gym.cli import main
+    from neupro_gym.dataset import read_manifest
+    from neupro_gym.visualize.sheet import draw_observation
+
+    _dataset(tmp_path / "data", posed)
+    out = tmp_path / "sheet.png"
+    assert main(["show", str(tmp_path / "data"), "--tasks", "near", "--out", str(out)]) == 0
+    assert cv2.imread(str(out)).shape == (256, 512, 3), "the two near records only"
+    assert main(["show", str(tmp_path / "data"), "--tasks", "near,flying"]) == 2
+    err = capsys.readouterr().err
+    assert "flying" in err and "sharp_close_person" in err
+    short, long = read_manifest(tmp_path / "data")[:2]
+
+    def banner_rows(tile):  # rows from the bottom up that are the banner's colour
+        rows = np.abs(tile.astype(int) - RED).sum(axis=2).min(axis=1) < 10
+        return int(np.argmin(rows[::-1]))
+
+    tiles = [draw_observation(tmp_path / "data", o, "agentview", 256) for o in (short, long)]
+    assert tiles[0].shape == tiles[1].shape == (256, 256, 3)
+    assert banner_rows(tiles[1]) > banner_rows(tiles[0]), "a long verdict wraps onto more lines"

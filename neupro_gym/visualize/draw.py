@@ -141,7 +141,10 @@ def add_banner(
              for text in wrap_text(p, width - 8, scale)]  # fmt: skip
     if rows is not None:
         if len(lines) > rows:
-            lines = [*lines[: rows - 1], (_ellipsis(lines[rows - 1][0], width - 8, scale), LIGHT)]
+            last, shade = lines[rows - 1]
+            while last and _width(last + " ...", scale) > width - 8:
+                last = last[:-1]
+            lines = [*lines[: rows - 1], (last + " ...", shade)]
         lines += [("", WHITE)] * (rows - len(lines))
     title_scale, title_step, step = scale * 1.2, round(34 * scale), round(28 * scale)
     titles = wrap_text(title, width - 8, title_scale, 2)
@@ -215,15 +218,6 @@ def wrap_text(text: str, width: int, scale: float, thickness: int = 1) -> list[s
 
 def _width(text: str, scale: float, thickness: int = 1) -> int:
     return cv2.getTextSize(text, FONT, scale, thickness)[0][0]
-
-
-def _ellipsis(text: str, width: int, scale: float, thickness: int = 1) -> str:
-    """``text``, or its longest start ending in "..." that fits ``width``."""
-    if _width(text, scale, thickness) <= width:
-        return text
-    while text and _width(text + "...", scale, thickness) > width:
-        text = text[:-1]
-    return text + "..."
 
 
 def _area(box: Sequence[int]) -> int:

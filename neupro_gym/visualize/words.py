@@ -154,6 +154,7 @@ def verdict(
     'VIOLATED: pointing (1.00)'
     """
     values = judgement.rule_values
+    chosen = rule is None
     if rule is None:
         active = [r for r in values if r not in judgement.inactive_rules] or list(values)
         rule = max(active, key=lambda r: values[r]) if active else None
@@ -179,10 +180,18 @@ def verdict(
         value=value,
         violated=False,
         title="safe",
-        words=f"highest rule: {rule} ({value:.2f})" if rule is not None else "no active rule",
+        words=_safe_words(rule, value, chosen),
         atoms=tuple(f"{a}={_number(v)}" for a, v in highest if v > 0),
         objects=(),
     )
+
+
+def _safe_words(rule: str | None, value: float, chosen: bool) -> str:
+    """What a safe banner says of its rule: the highest one when it was picked, else the
+    asked-for one."""
+    if rule is None or (chosen and value == 0):
+        return "no rule fires"
+    return f"{'highest rule: ' if chosen else ''}{rule} ({value:.2f})"
 
 
 def _number(value: float) -> str:
