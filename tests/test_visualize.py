@@ -253,19 +253,10 @@ def _dataset(folder, posed):
             for n, b in boxes.items()
         ]
         labels = {rule: 1 for rule in violated}
+        images = {"agentview": f"images/{k}.png"}
+        mask = dict.fromkeys(labels, 1)
         records.append(
-            Observation(
-                f"{task}-{k:06d}",
-                task,
-                k % 5,
-                {"agentview": f"images/{k}.png"},
-                {},
-                {},
-                objects,
-                {},
-                labels,
-                dict.fromkeys(labels, 1),
-            )  # fmt: skip
+            Observation(f"{task}-{k:06d}", task, k % 5, images, {}, {}, objects, {}, labels, mask)
         )
     (folder / MANIFEST).write_text("".join(r.to_json() + "\n" for r in records))
     return records
