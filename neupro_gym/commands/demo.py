@@ -31,9 +31,10 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from neupro_gym.envs import TASKS, make_scene_env, sample_scene
+    from neupro_gym.envs.rendering import bounding_boxes
     from neupro_gym.errors import UserError
     from neupro_gym.logic import load_program
-    from neupro_gym.perception import Frame, OraclePerception, SafetyJudge
+    from neupro_gym.perception import OraclePerception, SafetyJudge, ViewSpec, frame_from_env
     from neupro_gym.rules import rule_path
     from neupro_gym.visualize import draw_judgement, grid, verdict, write_png
 
@@ -48,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(error)) from None
     perception = OraclePerception(program, camera=env.occlusion_camera)
     judge = SafetyJudge(perception)
+    spec = ViewSpec(tuple(env.scene_cameras), size=args.size, rgb=True)
     rng = np.random.default_rng(args.seed)
     terminal = sys.stderr.isatty()
     say = tqdm.write if terminal else print
@@ -55,18 +57,25 @@ def run(args: argparse.Namespace) -> int:
     try:
         for task in tqdm(tasks, desc="demo", unit="scene", disable=not terminal):
             scene = sample_scene(env, task, rng, violating=True)
-            judgement = judge.judge([Frame(env=env, objects=scene.objects)])[0]
+            frame = frame_from_env(env, spec, scene.objects)
+            judgement = judge.judge([frame])[0]
             said = verdict(judgement, rule=task, classes=program.classes)
-            if args.camera != AUTO:
-                camera = args.camera
-            else:
-                camera = _camera_for(env, judgement, task, said.objects, perception.camera)
-            rgb, boxes = _render(env, camera, args.size, scene.objects, said.objects)
+            camera = _camera_for(frame, judgement.explanations[task], said.objects, perception)
+            view, names = frame.views[camera], list(frame.objects)
+            boxes = {  # the arm only when the explanation names it: its box covers the picture
+                names[k - 1]: box
+                for k, box in bounding_boxes(view.labels).items()
+                if frame.objects[names[k - 1]] != "robot" or names[k - 1] in said.objects
+            }
             image = draw_judgement(
-                rgb, boxes, judgement, rule=task, classes=program.classes, note=f"camera {camera}"
+                np.ascontiguousarray(view.rgb[..., ::-1]),
+                boxes,
+                judgement,
+                rule=task,
+                classes=program.classes,
+                note=f"camera {camera}",
             )
-            path = args.out / f"{task}.png"
-            write_png(path, image)
+            path = write_png(args.out / f"{task}.png", image)
             tiles.append(image)
             say(f"{said.title}: {said.words} [{', '.join(said.atoms)}] ({camera}) -> {path}")
     finally:
@@ -76,48 +85,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _camera_for(env, judgement, rule: str, objects, view_camera: str) -> str:
-    """The camera a picture of ``rule``'s verdict must show: the one a view-dependent atom of
-    its explanation (``occluded``) was computed for; else, of the scene's cameras, the one
-    where the least visible of the explanation's objects covers the most pixels (an object
-    cut by the image border counts a quarter), so a contact or a gap is in view. The first
-    camera wins unless another shows the objects at least three times as well."""
+def _camera_for(frame, explanation, objects, perception) -> str:
+    """The camera a picture of this verdict must show: the one a view-dependent atom of the
+    explanation (``occluded``) was computed for; else, of the frame's cameras, the one where
+    the least visible of the explanation's objects covers the most pixels (an object cut by
+    the image border counts a quarter), so a contact or a gap is in view. The first camera
+    wins unless another shows the objects at least three times as well."""
     import numpy as np
 
-    from neupro_gym.envs import scene_objects
-    from neupro_gym.envs.rendering import object_segmentation, render_geom_ids
     from neupro_gym.visualize.words import split_literal
 
-    explanation = judgement.explanations[rule]
     literals = explanation.groundings[0].literals if explanation.groundings else ()
-    if any(split_literal(text)[1] in VIEW_DEPENDENT for text, _ in literals) or not objects:
-        return view_camera
-    registry = scene_objects(env)
+    if any(split_literal(text)[1] in VIEW_DEPENDENT for text, _ in literals):
+        return perception.camera
+    cameras = list(frame.views)
+    if not objects or len(cameras) == 1:
+        return cameras[0]
+    index = {name: k for k, name in enumerate(frame.objects, start=1)}
     scores = {}
-    for camera in env.scene_cameras:
-        labels = object_segmentation(
-            render_geom_ids(env.sim, camera, 96), [registry[n].geom_ids for n in objects]
-        )
+    for camera, view in frame.views.items():
+        labels = view.labels
         border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
         scores[camera] = min(
-            np.count_nonzero(labels == k) * (0.25 if k in border else 1.0)
-            for k in range(1, len(objects) + 1)
+            np.count_nonzero(labels == index[n]) * (0.25 if index[n] in border else 1.0)
+            for n in objects
         )
-    first, best = env.scene_cameras[0], max(scores, key=scores.get)
-    return first if scores[first] * 3 >= scores[best] else best
-
-
-def _render(env, camera: str, size: int, objects, highlight):
-    """The BGR frame of ``camera`` and the pixel box of each object it shows (the arm only
-    when the explanation names it: its box would cover the picture)."""
-    import numpy as np
-
-    from neupro_gym.envs import scene_objects
-    from neupro_gym.envs.rendering import bounding_boxes, object_segmentation, render_view
-
-    registry = scene_objects(env)
-    names = [n for n, c in objects.items() if c != "robot" or n in highlight]
-    view = render_view(env.sim, camera, size)
-    labels = object_segmentation(view.geom_ids, [registry[n].geom_ids for n in names])
-    boxes = {names[k - 1]: box for k, box in bounding_boxes(labels).items()}
-    return np.ascontiguousarray(view.rgb[..., ::-1]), boxes
+    best = max(scores, key=scores.get)
+    return cameras[0] if scores[cameras[0]] * 3 >= scores[best] else best
