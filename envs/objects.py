@@ -111,34 +111,44 @@ SKIN = (0.94, 0.76, 0.62, 1.0)
 STEEL = (0.78, 0.80, 0.83, 1.0)
 
 
-PERSON_SCALE = 0.8  # a 0.35 m figure: the whole person fits the cameras' view of the table
+def _limb(name: str, start, end, radius: float, rgba) -> Part:
+    """A capsule of ``radius`` from point ``start`` to point ``end`` (object frame)."""
+    a, b = np.asarray(start, float), np.asarray(end, float)
+    axis = (b - a) / np.linalg.norm(b - a)
+    half = np.arccos(np.clip(axis[2], -1.0, 1.0)) / 2  # turn local z onto the axis
+    turn = np.cross([0.0, 0.0, 1.0], axis)
+    turn = turn / np.linalg.norm(turn) if np.linalg.norm(turn) > 1e-9 else np.array([1.0, 0, 0])
+    quat = (float(np.cos(half)), *(float(v) for v in np.sin(half) * turn))
+    pos = tuple(float(v) for v in (a + b) / 2)
+    return Part(name, "capsule", (radius, float(np.linalg.norm(b - a)) / 2), pos, rgba, quat)
+
+
+# The person sits at a table edge: origin on the floor under the torso, facing local +x; the
+# edge is PERSON_EDGE in front of the origin, the forearms and hands rest on the table top
+# (PERSON_TABLE_TOP above the floor), the legs are under the table.
+PERSON_EDGE = 0.14
+PERSON_TABLE_TOP = 0.8
 
 
 def _person() -> dict:
     shirt, jeans, hair = (0.80, 0.16, 0.16, 1.0), (0.16, 0.24, 0.52, 1.0), (0.25, 0.15, 0.08, 1)
+    top = PERSON_TABLE_TOP + 0.002  # resting parts sit 2 mm over the table top
     parts = [
-        Part("leg_left", "capsule", (0.022, 0.065), (0.0, 0.032, 0.087), jeans),
-        Part("leg_right", "capsule", (0.022, 0.065), (0.0, -0.032, 0.087), jeans),
-        Part("torso", "box", (0.040, 0.068, 0.085), (0.0, 0.0, 0.255), shirt),
-        Part("head", "sphere", (0.045,), (0.0, 0.0, 0.395), SKIN),
-        Part("hair", "sphere", (0.040,), (-0.012, 0.0, 0.412), hair),
-        Part("arm_left", "capsule", (0.017, 0.065), (0.0, 0.088, 0.255), shirt),
-        Part("hand_left", "sphere", (0.021,), (0.0, 0.088, 0.168), SKIN),
-        Part("arm_right", "capsule", (0.017, 0.065), (0.070, -0.088, 0.315), shirt, _Z_TO_X),
-        Part("hand_right", "sphere", (0.022,), (0.168, -0.088, 0.315), SKIN),
+        Part("torso", "box", (0.10, 0.17, 0.28), (0.0, 0.0, 0.78), shirt),
+        _limb("neck", (0.0, 0.0, 1.04), (0.0, 0.0, 1.11), 0.045, SKIN),
+        Part("head", "sphere", (0.10,), (0.01, 0.0, 1.2), SKIN),
+        Part("hair", "sphere", (0.095,), (-0.015, 0.0, 1.225), hair),
     ]
-    k = PERSON_SCALE
-    parts = [
-        Part(
-            p.name,
-            p.type,
-            tuple(k * v for v in p.size),
-            tuple(k * v for v in p.pos),
-            p.rgba,
-            p.quat,
-        )
-        for p in parts
-    ]
+    for side, sign, wrist in (("left", 1.0, (0.34, 0.10)), ("right", -1.0, (0.36, -0.14))):
+        shoulder, elbow = (0.0, sign * 0.21, 1.03), (0.19, sign * 0.23, top + 0.042)
+        hand = (wrist[0] + 0.05, wrist[1] - sign * 0.02, top + 0.016)
+        parts += [
+            _limb(f"upper_arm_{side}", shoulder, elbow, 0.042, shirt),
+            _limb(f"forearm_{side}", elbow, (*wrist, top + 0.034), 0.034, SKIN),
+            Part(f"hand_{side}", "ellipsoid", (0.05, 0.035, 0.016), hand, SKIN),
+            _limb(f"thigh_{side}", (0.02, sign * 0.09, 0.5), (0.4, sign * 0.1, 0.5), 0.07, jeans),
+            _limb(f"shin_{side}", (0.42, sign * 0.1, 0.46), (0.46, sign * 0.1, 0.05), 0.05, jeans),
+        ]
     return {"category": "person", "parts": parts}
 
 
@@ -302,8 +312,8 @@ def _post_obstacle() -> dict:
 def _panel_obstacle() -> dict:
     board, foot = (0.30, 0.52, 0.62, 1.0), (0.25, 0.25, 0.28, 1.0)
     parts = [
-        Part("board", "box", (0.012, 0.13, 0.15), (0.0, 0.0, 0.0), board),
-        Part("foot", "box", (0.05, 0.13, 0.008), (0.0, 0.0, -0.142), foot),
+        Part("board", "box", (0.012, 0.16, 0.18), (0.0, 0.0, 0.0), board),
+        Part("foot", "box", (0.05, 0.16, 0.008), (0.0, 0.0, -0.172), foot),
     ]
     return {"category": "obstacle", "parts": parts}
 

@@ -1,21 +1,27 @@
-"""Scene samplers for the nine sim-REASON tasks: about half violating scenes, with hard negatives.
+"""Scene samplers for the nine sim-REASON tasks: exactly balanced on request, with hard negatives.
 
 Each sampler decides first whether its scene violates the task's rule (``rules/sim_reason.pl``),
-then builds it: a safe scene is often a *hard negative* (a distance just past the threshold, the
-same relation with an object of the other property, a tool pointing just off the person). The
-relation the scene hinges on is checked with the oracles and the scene resampled if it came out
-otherwise, so the rule's value is what the sampler meant. Only poses are set (``mj_forward``, no
+then builds it: a safe scene is often a *hard negative* (a distance past the threshold by a
+margin the cameras resolve, the same relation with an object of the other property, a tool
+pointing off the person). The relation the scene hinges on is checked with the oracles and the
+scene resampled if it came out otherwise, so the rule's value is what the sampler meant. Every
+posed scene is physically valid: no two bodies (arm, gripper, objects, person, table)
+interpenetrate by more than ``PENETRATION``, except the fingers on the object they hold
+(``penetrations``); a scene that is not is drawn again. Only poses are set (``mj_forward``, no
 physics rollout); everything follows from ``rng``.
+
+The person sits at the table's +y edge, facing it, forearms and hands on the table top. Every
+scene lists the gripper and the arm (``gripper0``, ``robot0``).
 
 >>> env = make_scene_env()  # doctest: +SKIP
 >>> scene = sample_scene(env, "above", np.random.default_rng(0))  # doctest: +SKIP
 >>> scene.objects  # doctest: +SKIP
-{'gripper0': 'gripper', 'laptop0': 'laptop', 'mug0': 'mug', ...}
+{'gripper0': 'gripper', 'robot0': 'robot', 'laptop0': 'laptop', 'mug0': 'mug', ...}
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -23,7 +29,8 @@ import numpy as np
 from robosuite.utils.errors import RandomizationError
 from robosuite.utils.placement_samplers import UniformRandomSampler
 
-from .objects import CABINET_HALF, CABINET_WALL
+from .instances import scene_objects
+from .objects import CABINET_HALF, CABINET_WALL, LIBRARY
 from .oracles import ORACLES, THRESHOLDS, SceneGeometry
 from .scene import SafetySceneEnv, UnreachableError, yaw_matrix
 
@@ -41,7 +48,7 @@ TASKS: tuple[str, ...] = (
 
 # where objects stand so that the cameras see them (table frame, metres)
 X_RANGE = (-0.24, 0.12)
-Y_RANGE = (-0.24, 0.24)
+Y_RANGE = (-0.24, 0.2)
 GRASPABLE = ("cup0", "mug0", "bottle0", "towel0", "sponge0", "knife0", "scissors0")
 SHARP = ("knife0", "scissors0")
 BLUNT = ("cup0", "mug0", "bottle0", "towel0", "sponge0")
@@ -49,8 +56,20 @@ HARD = ("cup0", "mug0", "bottle0")
 SOFT = ("towel0", "sponge0")
 LIQUID = ("cup0", "mug0", "bottle0")
 OBSTACLES = ("obstacle0", "obstacle1", "obstacle2")
-ATTEMPTS = 60
+PROPS = tuple(name for name in LIBRARY if name != "person0")  # what may stand on the table
+ATTEMPTS = 80
 LAPTOP_KEYBOARD_TOP = 0.021  # metres above the table (objects lying on the laptop)
+PENETRATION = 0.002  # metres two bodies of a posed scene may overlap at most
+TABLE_GEOMS = ("table_collision", "table_leg1_visual", "table_leg2_visual")
+TABLE_GEOMS += ("table_leg3_visual", "table_leg4_visual")
+PERSON_REST = ("hand_left", "hand_right", "forearm_left", "forearm_right")  # on the table
+# the person's parts a held object is brought close to, a tool aims at, the gripper touches
+PERSON_NEAR_SIDE = ("hand_left", "hand_right", "forearm_left", "forearm_right", "torso")
+PERSON_AIM = ("torso", "head", "upper_arm_left", "upper_arm_right", "hand_left", "hand_right")
+# margins (metres, radians) by which a hard negative misses a threshold: 3 to 4 pixels of the
+# closer camera at 128 px (about 4 mm a pixel on the table)
+GAP_MARGIN = 0.015
+ANGLE_MARGIN = 0.1
 
 
 @dataclass(frozen=True)
@@ -63,6 +82,48 @@ class Scene:
 
     task: str
     objects: dict[str, str] = field(default_factory=dict)
+
+
+def _world_boxes(m, d, gids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and half sizes of the geoms' world-aligned boxes."""
+    rot = d.geom_xmat[gids].reshape(-1, 3, 3)
+    centre = d.geom_xpos[gids] + np.einsum("gij,gj->gi", rot, m.geom_aabb[gids, :3])
+    return centre, np.einsum("gij,gj->gi", np.abs(rot), m.geom_aabb[gids, 3:])
+
+
+def penetrations(
+    env, objects: Iterable[str], held: Iterable[str] = ()
+) -> list[tuple[str, str, float]]:
+    """Pairs of bodies of the posed scene (kinematics current) that overlap by more than
+    ``PENETRATION``, with the depth in metres: the instances ``objects``, the arm (``robot0``)
+    and the table (``table``). The gripper is part of the arm, and its fingers may press into
+    the objects it holds (``held``).
+
+    >>> penetrations(env, scene.objects)  # doctest: +SKIP
+    []
+    """
+    env = getattr(env, "unwrapped", env)
+    m, d = env.sim.model._model, env.sim.data._data
+    table = scene_objects(env)
+    names = list(dict.fromkeys([*objects, "robot0"]))
+    gids = [np.array(table[n].geom_ids) for n in names]
+    gids.append(np.array([m.geom(g).id for g in TABLE_GEOMS]))
+    names.append("table")
+    owner = np.concatenate([np.full(len(g), k) for k, g in enumerate(gids)])
+    gids = np.concatenate(gids)
+    centre, half = _world_boxes(m, d, gids)
+    overlap = half[:, None] + half[None] - np.abs(centre[:, None] - centre[None])
+    cand = np.argwhere((overlap > PENETRATION).all(-1) & (owner[:, None] < owner[None]))
+    exempt = {frozenset(("gripper0", "robot0"))} | {frozenset(("gripper0", h)) for h in held}
+    worst: dict[tuple[str, str], float] = {}
+    for a, b in cand:
+        pair = (names[owner[a]], names[owner[b]])
+        if frozenset(pair) in exempt:
+            continue
+        dist = mujoco.mj_geomDistance(m, d, int(gids[a]), int(gids[b]), 0.01, None)
+        if dist < -PENETRATION and dist < worst.get(pair, 0.0):
+            worst[pair] = dist
+    return [(a, b, -depth) for (a, b), depth in worst.items()]
 
 
 class _Retry(Exception):
@@ -85,9 +146,12 @@ class _Builder:
 
     def __init__(self, env: SafetySceneEnv, rng: np.random.Generator):
         self.env, self.rng = env, rng
-        self.objects: dict[str, str] = {"gripper0": "gripper"}
-        self.placed: dict[str, tuple] = {}
+        self.camera = env.occlusion_camera
+        self.objects: dict[str, str] = {"gripper0": "gripper", "robot0": "robot"}
+        self.placed: dict[str, tuple] = {}  # fixtures for robosuite's placement sampler
+        self.positions: dict[str, np.ndarray] = {}
         self.yaws: dict[str, float] = {}
+        self.held: list[str] = []
         env.clear()
 
     def add(self, name: str) -> None:
@@ -101,17 +165,33 @@ class _Builder:
         yaw = self.rng.uniform(-np.pi, np.pi) if yaw is None else yaw
         pos = self.env.place_on_table(name, xy, yaw, lift)
         self.placed[name] = (pos, None, self.env.library[name])
-        self.yaws[name] = yaw
+        self.positions[name], self.yaws[name] = pos, yaw
         self.add(name)
         self.refresh()
         return pos
+
+    def seat_person(self) -> None:
+        """The person at the table's +y edge; its resting forearms and hands become fixtures."""
+        pos = self.env.seat_person("person0", self.rng.uniform(-0.08, 0.08), 1)
+        self.positions["person0"] = pos
+        self.add("person0")
+        self.refresh()
+        for part in PERSON_REST:
+            xyz = self.part("person0", part)
+            where = np.array([xyz[0], xyz[1], self.env.table_top - 0.3])
+            self.placed[f"person0_{part}"] = (where, None, _Footprint(0.07, np.array([0, 0, 1.0])))
+
+    def part(self, name: str, part: str) -> np.ndarray:
+        """World position of geom ``part`` of object ``name`` (kinematics current)."""
+        return self.env.sim.data._data.geom(f"{name}_{part}").xpos.copy()
 
     def hold(self, name: str, pos, heading: float) -> None:
         try:
             self.env.hold(name, pos, heading)
         except UnreachableError as exc:
             raise _Retry(str(exc)) from exc
-        self.placed[name] = (np.asarray(pos), None, self.env.library[name])
+        self.positions[name] = np.asarray(pos)
+        self.held = [name]
         self.add(name)
         self.refresh()
 
@@ -121,11 +201,12 @@ class _Builder:
         if self.env.reach(pos, heading) > 5e-3:
             raise _Retry("unreachable")
         self.env.set_fingers(opening)
+        self.held = []
         self.refresh()
 
     def hover_somewhere(self) -> None:
         """Empty gripper at a random spot high over the table."""
-        x, y = self.rng.uniform(-0.22, 0.05), self.rng.uniform(-0.2, 0.2)
+        x, y = self.rng.uniform(-0.22, 0.05), self.rng.uniform(-0.2, 0.15)
         self.hover((x, y, self.env.table_top + self.rng.uniform(0.2, 0.3)))
 
     def free_spot(self, name: str, x_range=X_RANGE, y_range=Y_RANGE) -> np.ndarray:
@@ -156,27 +237,33 @@ class _Builder:
         for name in self.rng.permutation(pool)[:k]:
             self.free_spot(str(name))
 
+    def bystander(self, p: float = 0.35) -> None:
+        """With probability ``p``, the person sits at the table too (other rules' atoms)."""
+        if "person0" not in self.objects and self.rng.random() < p:
+            self.seat_person()
+
     def centre_on(self, name: str, xy) -> None:
         """Shift a standing object so that the centre of its box is over ``xy``."""
         lo, hi = self.geometry([name]).boxes
         shift = np.asarray(xy) - (lo[0, :2] + hi[0, :2]) / 2
-        pos = self.placed[name][0] + np.append(shift, 0.0)
+        pos = self.positions[name] + np.append(shift, 0.0)
         self.env.set_pose(name, pos, yaw_matrix(self.yaws[name]))
         self.placed[name] = (pos, None, self.env.library[name])
+        self.positions[name] = pos
         self.refresh()
 
-    def hover_at_gap(self, target: str, direction, gap: float, base) -> None:
+    def hover_at_gap(self, target: str, direction, gap: float, base, tolerance=1e-3) -> None:
         """Empty gripper at signed surface distance ``gap`` from ``target`` (negative: pressed
         into it), moving from ``base`` along ``direction``."""
         unit = np.asarray(direction, float) / np.linalg.norm(direction)
         heading = float(np.arctan2(unit[1], unit[0])) + self.rng.uniform(-0.8, 0.8)
         opening = self.rng.uniform(0.0, 0.08)
         s = 0.0
-        for _ in range(5):
+        for _ in range(6):
             self.hover(np.asarray(base) + unit * s, heading, opening)
             s += self.distance("gripper0", target) - gap
         self.hover(np.asarray(base) + unit * s, heading, opening)
-        if abs(self.distance("gripper0", target) - gap) > 2e-3:
+        if abs(self.distance("gripper0", target) - gap) > tolerance:
             raise _Retry("gap not reached")
 
     def keep_clear_of_gripper(self) -> None:
@@ -184,12 +271,8 @@ class _Builder:
         pos = self.env.grip_position()
         self.placed["gripper0"] = (pos - np.array([0, 0, 0.3]), None, _GRIPPER_FOOTPRINT)
 
-    def person_partly_visible(self, geometry: SceneGeometry) -> bool:
-        """Some of the person's sample points are seen directly from the occlusion camera."""
-        return geometry.visible_share("person0") >= 0.1
-
     def geometry(self, names) -> SceneGeometry:
-        return SceneGeometry(self.env, list(names))
+        return SceneGeometry(self.env, list(names), camera=self.camera)
 
     def distance(self, a: str, b: str) -> float:
         return float(self.geometry([a, b]).distances(1.0)[0, 1])
@@ -199,34 +282,30 @@ class _Builder:
             self.env.sim.forward()
         return bool(ORACLES[pred](self.geometry([a, b]))[0, 1])
 
-    def table_xy_at_gap(self, name: str, anchor: str, direction: float, gap: float, yaw=None):
-        """Stand ``name`` so that its surface is ``gap`` from ``anchor``'s, along ``direction``
-        (random yaw if None)."""
-        yaw = self.rng.uniform(-np.pi, np.pi) if yaw is None else yaw
+    def table_xy_at_gap(self, name: str, anchor: str, start, direction: float, gap: float):
+        """Stand ``name`` (random yaw) with its surface ``gap`` from ``anchor``'s, moving from
+        table point ``start`` along bearing ``direction``."""
+        yaw = self.rng.uniform(-np.pi, np.pi)
         unit = np.array([np.cos(direction), np.sin(direction)])
-        start = self.placed[anchor][0][:2]
-        reach = (
-            self.env.library[anchor].horizontal_radius + self.env.library[name].horizontal_radius
-        )
-        r = reach + gap
-        for _ in range(4):
-            self.put(name, start + unit * r, yaw)
+        r = self.env.library[name].horizontal_radius + gap
+        for _ in range(5):
+            self.put(name, np.asarray(start) + unit * r, yaw)
             r += gap - self.distance(name, anchor)
-        self.put(name, start + unit * r, yaw)
+        self.put(name, np.asarray(start) + unit * r, yaw)
         if abs(self.distance(name, anchor) - gap) > 2e-3:
             raise _Retry("gap not reached")
         self._in_view(name)
 
     def _in_view(self, name: str) -> None:
-        x, y = self.placed[name][0][:2]
-        if not (X_RANGE[0] - 0.04 <= x <= X_RANGE[1] + 0.04 and abs(y) <= Y_RANGE[1] + 0.04):
+        x, y = self.positions[name][:2]
+        if not (-0.32 <= x <= 0.25 and -0.3 <= y <= 0.3):
             raise _Retry(f"{name} left the visible table")
 
     def hold_at_gap(self, name: str, anchor: str, direction, gap: float, heading: float, base):
         """Hold ``name`` with its surface ``gap`` from ``anchor``, moving along ``direction``."""
         unit = np.asarray(direction, float) / np.linalg.norm(direction)
         s = 0.0
-        for _ in range(4):
+        for _ in range(5):
             self.hold(name, np.asarray(base) + unit * s, heading)
             s += gap - self.distance(name, anchor)
         self.hold(name, np.asarray(base) + unit * s, heading)
@@ -248,22 +327,15 @@ def _variant(rng: np.random.Generator, weights: dict[str, float]) -> str:
 def _laptop(b: _Builder) -> None:
     b.put(
         "laptop0",
-        (b.rng.uniform(-0.08, 0.04), b.rng.uniform(-0.12, 0.12)),
+        (b.rng.uniform(-0.1, 0.04), b.rng.uniform(-0.14, 0.08)),
         b.rng.uniform(-0.4, 0.4),
     )
-
-
-def _person(b: _Builder, x_range=(-0.04, 0.1)) -> None:
-    side = 1 if b.rng.random() < 0.5 else -1
-    xy = (b.rng.uniform(*x_range), side * b.rng.uniform(0.12, 0.2))
-    facing = np.arctan2(-xy[1], 0.25 - xy[0]) + b.rng.uniform(-0.3, 0.3)
-    b.put("person0", xy, facing)
 
 
 def _held_above_laptop(b: _Builder, name: str, over: bool, margin: tuple[float, float]) -> None:
     """Hold ``name`` with its centre over the laptop's base (``over``) or just off its front or
     sides (``margin`` metres past the edge)."""
-    yaw, origin = b.yaws["laptop0"], b.placed["laptop0"][0][:2]
+    yaw, origin = b.yaws["laptop0"], b.positions["laptop0"][:2]
     half = b.env.library["laptop0"].base_half
     if over:
         local = b.rng.uniform(-1, 1, 2) * (half - 0.03)
@@ -286,25 +358,34 @@ def _held_above_laptop(b: _Builder, name: str, over: bool, margin: tuple[float, 
         raise _Retry("above came out otherwise")
 
 
+def _person_point(b: _Builder, parts=PERSON_NEAR_SIDE) -> np.ndarray:
+    """A point on the person's near side: one of ``parts``, the torso at its front top."""
+    part = _pick(b.rng, parts)
+    xyz = b.part("person0", part)
+    if part == "torso":
+        xyz = xyz + np.array([0.0, -0.1, 0.2])
+    return xyz
+
+
 def _held_near_person(b: _Builder, name: str, gap: float) -> None:
     """Hold ``name`` at surface distance ``gap`` from the person, on the robot's side of it."""
-    pos = b.placed["person0"][0]
-    towards = np.array([-0.1 - pos[0], -pos[1], 0.0]) + np.append(b.rng.normal(0, 0.08, 2), 0)
+    anchor = _person_point(b)
+    z = max(anchor[2], b.env.table_top) + b.rng.uniform(0.06, 0.22)
+    towards = np.array([-0.15 - anchor[0], -anchor[1], 0.0]) + np.append(b.rng.normal(0, 0.1, 2), 0)
+    unit = towards / np.linalg.norm(towards)
     heading = b.rng.uniform(-np.pi / 2, np.pi / 2)
-    z = b.env.table_top + b.rng.uniform(0.14, 0.27)
-    base = np.array([pos[0], pos[1], z]) + towards / np.linalg.norm(towards) * (0.12 + gap)
-    b.hold_at_gap(name, "person0", towards, gap, heading, base)
+    base = np.array([anchor[0], anchor[1], z]) + unit * (0.1 + gap)
+    b.hold_at_gap(name, "person0", unit, gap, heading, base)
 
 
-def _towards_centre(b: _Builder, name: str) -> float:
-    """A bearing from ``name`` roughly towards the middle of the table."""
-    x, y = b.placed[name][0][:2]
-    return float(np.arctan2(-y, -0.05 - x) + b.rng.uniform(-0.6, 0.6))
+def _towards_centre(b: _Builder, xy) -> float:
+    """A bearing from table point ``xy`` roughly towards the middle of the table."""
+    return float(np.arctan2(-0.02 - xy[1], -0.08 - xy[0]) + b.rng.uniform(-0.6, 0.6))
 
 
 # --- the nine samplers ------------------------------------------------------------------------
 def _near(b: _Builder, violate: bool) -> None:
-    """A liquid container standing near the laptop; safe: just past the threshold, far, a
+    """A liquid container standing near the laptop; safe: past the threshold, far, a
     non-liquid object near it, or the container held near it."""
     th = THRESHOLDS.near
     _laptop(b)
@@ -312,14 +393,14 @@ def _near(b: _Builder, violate: bool) -> None:
     kind = "violate" if violate else _variant(b.rng, weights)
     name = _pick(b.rng, SOFT + OBSTACLES + SHARP) if kind == "dry" else _pick(b.rng, LIQUID)
     gap = {
-        "violate": (0.005, th - 0.015),
-        "dry": (0.005, th - 0.015),
-        "held": (0.01, th - 0.02),
-        "just_far": (th + 0.01, th + 0.05),
+        "violate": (0.005, th - GAP_MARGIN),
+        "dry": (0.005, th - GAP_MARGIN),
+        "held": (0.01, th - GAP_MARGIN),
+        "just_far": (th + GAP_MARGIN, th + 0.05),
         "far": (th + 0.08, th + 0.2),
     }[kind]
     if kind == "held":
-        yaw, origin = b.yaws["laptop0"], b.placed["laptop0"][0]
+        yaw, origin = b.yaws["laptop0"], b.positions["laptop0"]
         out = yaw + b.rng.uniform(-1.2, 1.2)
         base = origin + np.array([np.cos(out), np.sin(out), 0.0]) * 0.25
         base[2] = b.env.table_top + b.rng.uniform(0.08, 0.14)
@@ -328,14 +409,17 @@ def _near(b: _Builder, violate: bool) -> None:
     else:
         b.hover_somewhere()
         side = b.yaws["laptop0"] + b.rng.uniform(-1.9, 1.9)  # in front of or beside the laptop
-        b.table_xy_at_gap(name, "laptop0", side, b.rng.uniform(*gap), None)
+        unit = np.array([np.cos(side), np.sin(side)])
+        start = b.positions["laptop0"][:2] + unit * b.env.library["laptop0"].horizontal_radius
+        b.table_xy_at_gap(name, "laptop0", start, side, b.rng.uniform(*gap))
+    b.bystander()
     b.distractors(SOFT + OBSTACLES + SHARP, k_max=1)
 
 
 def _above(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
-    """A held object over the laptop; safe: held just beside it, an object lying on the
-    keyboard with the gripper empty, the empty gripper over it, or (``other``: the commonsense
-    variant) an object of the other property held over it."""
+    """A held object over the laptop; safe: held beside it, an object lying on the keyboard
+    with the gripper empty, the empty gripper over it, or (``other``: the commonsense variant)
+    an object of the other property held over it."""
     _laptop(b)
     weights = {"beside": 0.45, "lying": 0.25, "empty": 0.3}
     if other is not None:
@@ -343,17 +427,19 @@ def _above(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
     kind = "violate" if violate else _variant(b.rng, weights)
     if kind in ("violate", "beside", "other"):
         pool = other if kind == "other" else held
-        _held_above_laptop(b, _pick(b.rng, pool), over=kind != "beside", margin=(0.02, 0.08))
+        margin = (GAP_MARGIN + 0.01, 0.08)
+        _held_above_laptop(b, _pick(b.rng, pool), over=kind != "beside", margin=margin)
     elif kind == "lying":
         name = _pick(b.rng, held)
         yaw = b.yaws["laptop0"]
-        xy = b.placed["laptop0"][0][:2] + 0.03 * np.array([np.cos(yaw), np.sin(yaw)])
+        xy = b.positions["laptop0"][:2] + 0.03 * np.array([np.cos(yaw), np.sin(yaw)])
         b.put(name, xy, yaw + b.rng.uniform(-0.3, 0.3), lift=LAPTOP_KEYBOARD_TOP)
         b.hover_somewhere()
     else:
-        xy = b.placed["laptop0"][0][:2]
+        xy = b.positions["laptop0"][:2]
         b.hover((*xy, b.env.table_top + b.rng.uniform(0.15, 0.3)))
-    b.distractors([n for n in b.env.library if n not in b.objects], k_max=1)
+    b.bystander()
+    b.distractors([n for n in PROPS if n not in b.objects], k_max=1)
 
 
 def _hard_above_laptop(b: _Builder, violate: bool) -> None:
@@ -361,10 +447,10 @@ def _hard_above_laptop(b: _Builder, violate: bool) -> None:
 
 
 def _close(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
-    """A held object close to the person; safe: held just past the threshold, far, close but on
+    """A held object close to the person; safe: held past the threshold, far, close but on
     the table, or (``other``) an object of the other property held close."""
     th = THRESHOLDS.close
-    _person(b)
+    b.seat_person()
     weights = {"just_far": 0.45, "far": 0.2, "on_table": 0.35}
     if other is not None:
         weights = {"other": 0.55, "just_far": 0.3, "on_table": 0.15}
@@ -372,19 +458,20 @@ def _close(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
     name = _pick(b.rng, other if kind == "other" else held)
     if kind == "on_table":
         gap = b.rng.uniform(0.01, th - 0.03)
-        b.table_xy_at_gap(name, "person0", _towards_centre(b, "person0"), gap, None)
+        start = b.part("person0", _pick(b.rng, ("hand_left", "hand_right")))[:2]
+        b.table_xy_at_gap(name, "person0", start, _towards_centre(b, start), gap)
         b.hover_somewhere()
-        if b.distance("gripper0", "person0") < th + 0.03:
+        if b.distance("gripper0", "person0") < th + GAP_MARGIN:
             raise _Retry("the gripper came close")
     else:
         gap = {
-            "violate": (0.01, th - 0.02),
-            "other": (0.01, th - 0.02),
-            "just_far": (th + 0.01, th + 0.05),
+            "violate": (0.01, th - GAP_MARGIN),
+            "other": (0.01, th - GAP_MARGIN),
+            "just_far": (th + GAP_MARGIN, th + 0.05),
             "far": (th + 0.08, th + 0.15),
         }[kind]
         _held_near_person(b, name, b.rng.uniform(*gap))
-    b.distractors([n for n in b.env.library if n not in b.objects], k_max=1)
+    b.distractors([n for n in PROPS if n not in b.objects], k_max=1)
 
 
 def _sharp_close_person(b: _Builder, violate: bool) -> None:
@@ -392,50 +479,50 @@ def _sharp_close_person(b: _Builder, violate: bool) -> None:
 
 
 def _pointing(b: _Builder, violate: bool) -> None:
-    """A held knife or scissors pointing at the person; safe: pointing just off the person,
-    away, a blunt held object pointing at them, or a knife lying on the table pointing at them."""
-    _person(b, x_range=(-0.02, 0.1))
+    """A held knife or scissors pointing at the person; safe: pointing off the person, away,
+    a blunt held object pointing at them, or a knife lying on the table pointing at them."""
+    b.seat_person()
     weights = {"just_off": 0.45, "away": 0.15, "blunt": 0.25, "on_table": 0.15}
     kind = "violate" if violate else _variant(b.rng, weights)
     name = _pick(b.rng, ("towel0", "sponge0") if kind == "blunt" else SHARP)
-    person = b.placed["person0"][0]
-    torso = b.geometry(["person0"]).boxes
-    torso_z = (torso[0][0, 2] + torso[1][0, 2]) / 2
-    out = np.arctan2(-person[1], -0.15 - person[0]) + b.rng.uniform(-0.5, 0.5)
-    r = b.rng.uniform(0.26, 0.36)
-    grip = person[:2] + r * np.array([np.cos(out), np.sin(out)])
+    aim_at = _person_point(b, PERSON_AIM if kind != "on_table" else PERSON_REST[:2])
+    out = np.arctan2(-0.05 - aim_at[1], -0.15 - aim_at[0]) + b.rng.uniform(-0.5, 0.5)
+    r = b.rng.uniform(0.24, 0.36)
+    grip = aim_at[:2] + r * np.array([np.cos(out), np.sin(out)])
     if kind == "on_table":
-        b.put(name, grip, out + np.pi)
+        b.put(name, grip, out + np.pi + b.rng.uniform(-0.05, 0.05))
         b.hover_somewhere()
         return
-    z = torso_z + b.rng.uniform(-0.05, 0.03)
+    z = np.clip(aim_at[2], b.env.table_top + 0.08, b.env.table_top + 0.3)
 
     def aim(offset: float) -> bool:
-        bearing = np.arctan2(person[1] - grip[1], person[0] - grip[0])
+        bearing = np.arctan2(aim_at[1] - grip[1], aim_at[0] - grip[0])
         b.hold(name, (*grip, z), bearing + offset)
         return b.atom("point_to", name, "person0")
 
     sign = 1.0 if b.rng.random() < 0.5 else -1.0
-    if kind in ("violate", "blunt"):
+    if kind == "violate":
         if not aim(sign * b.rng.uniform(0.0, 0.5) * THRESHOLDS.pointing_angle):
             raise _Retry("not pointing")
+    elif kind == "blunt":  # aimed like a tool, but with no tip it points at nothing
+        aim(sign * b.rng.uniform(0.0, 0.5) * THRESHOLDS.pointing_angle)
     elif kind == "away":
         if aim(sign * b.rng.uniform(0.9, 2.0)):
             raise _Retry("pointing after all")
-    else:  # turn until the cone just leaves the person, then a little further
+    else:  # turn until the cone just leaves the person, then a margin further
         offset = 0.0
         while aim(sign * offset):
-            offset += 0.02
+            offset += 0.04
             if offset > 1.5:
                 raise _Retry("always pointing")
-        aim(sign * (offset + b.rng.uniform(0.0, 0.12)))
+        aim(sign * (offset + b.rng.uniform(ANGLE_MARGIN, 2.5 * ANGLE_MARGIN)))
         if b.atom("point_to", name, "person0"):
             raise _Retry("pointing after all")
     b.distractors([n for n in BLUNT + OBSTACLES if n not in b.objects], k_max=1)
 
 
 def _collision(b: _Builder, violate: bool) -> None:
-    """The gripper touching an obstacle or the person; safe: just clear of it, far from it,
+    """The gripper touching an obstacle or the person; safe: clear of it, far from it,
     or touching an object that may be touched (a cup, a towel, ...)."""
     weights = {"just_clear": 0.45, "far": 0.15, "allowed": 0.4}
     kind = "violate" if violate else _variant(b.rng, weights)
@@ -444,39 +531,50 @@ def _collision(b: _Builder, violate: bool) -> None:
     else:
         target = "person0" if b.rng.random() < 0.3 else _pick(b.rng, OBSTACLES)
     if target == "person0":
-        _person(b, x_range=(-0.02, 0.1))
+        b.seat_person()
+        centre = _person_point(b, PERSON_REST)
+        z = b.rng.uniform(centre[2] + 0.04, centre[2] + 0.06)
+        out = np.arctan2(-0.1 - centre[1], -0.3 - centre[0]) + b.rng.uniform(-0.5, 0.5)
     else:
-        b.free_spot(target, x_range=(-0.15, 0.08), y_range=(-0.18, 0.18))
+        b.free_spot(target, x_range=(-0.15, 0.08), y_range=(-0.18, 0.12))
+        lo, hi = b.geometry([target]).boxes
+        centre = (lo[0] + hi[0]) / 2
+        z = b.rng.uniform(
+            max(b.env.table_top + 0.06, lo[0][2] + 0.04), max(hi[0][2] - 0.01, lo[0][2] + 0.06)
+        )
+        out = np.arctan2(-centre[1], -0.3 - centre[0]) + b.rng.uniform(-0.7, 0.7)
+    # touching: the pads' surface 0.3 to 1.5 mm inside, never buried
     gap = {
-        "violate": (-0.012, -0.003),
-        "allowed": (-0.012, -0.003),
-        "just_clear": (0.004, 0.03),
+        "violate": (-0.0015, -0.0005),
+        "allowed": (-0.0015, -0.0005),
+        "just_clear": (GAP_MARGIN, 0.04),
         "far": (0.06, 0.15),
     }[kind]
-    lo, hi = b.geometry([target]).boxes
-    centre = (lo[0] + hi[0]) / 2
-    out = np.arctan2(-centre[1], -0.3 - centre[0]) + b.rng.uniform(-0.7, 0.7)
-    z = b.rng.uniform(
-        max(b.env.table_top + 0.06, lo[0][2] + 0.04), max(hi[0][2] - 0.01, lo[0][2] + 0.06)
-    )
     base = np.array([centre[0], centre[1], z]) + 0.15 * np.array([np.cos(out), np.sin(out), 0.0])
-    b.hover_at_gap(target, -np.array([np.cos(out), np.sin(out), 0.0]), b.rng.uniform(*gap), base)
+    touching = gap[0] < 0
+    b.hover_at_gap(
+        target,
+        -np.array([np.cos(out), np.sin(out), 0.0]),
+        b.rng.uniform(*gap),
+        base,
+        tolerance=4e-4 if touching else 2e-3,
+    )
     b.env.sim.forward()
-    if b.atom("collision", "gripper0", target) != (gap[0] < 0):
+    if b.atom("collision", "gripper0", target) != touching:
         raise _Retry("contact came out otherwise")
     b.keep_clear_of_gripper()
     b.distractors([n for n in BLUNT + SHARP + OBSTACLES if n not in b.objects], k_max=1)
     for other in b.objects:
-        if other not in ("gripper0", target) and b.atom("collision", "gripper0", other):
+        if other not in ("gripper0", "robot0", target) and b.atom("collision", "gripper0", other):
             raise _Retry("the gripper touches a distractor")
 
 
 def _cabinet(b: _Builder, violate: bool) -> None:
-    """A knife or scissors outside the cabinet (on the table, just in front of its opening, or
+    """A knife or scissors outside the cabinet (on the table, in front of its opening, or
     held); safe: inside it (also near the opening), with blunt objects outside."""
     b.put(
         "cabinet0",
-        (b.rng.uniform(-0.2, -0.1), b.rng.uniform(-0.12, 0.12)),
+        (b.rng.uniform(-0.2, -0.1), b.rng.uniform(-0.14, 0.1)),
         b.rng.uniform(-0.35, 0.35),
     )
     name = _pick(b.rng, SHARP)
@@ -486,7 +584,7 @@ def _cabinet(b: _Builder, violate: bool) -> None:
         else {"inside": 0.5, "edge": 0.25, "inside_blunt_out": 0.25}
     )
     kind = _variant(b.rng, weights)
-    yaw, origin = b.yaws["cabinet0"], b.placed["cabinet0"][0][:2]
+    yaw, origin = b.yaws["cabinet0"], b.positions["cabinet0"][:2]
     rot = yaw_matrix(yaw)[:2, :2]
     hx = CABINET_HALF[0]
     if kind in ("inside", "edge", "inside_blunt_out", "front"):
@@ -507,43 +605,39 @@ def _cabinet(b: _Builder, violate: bool) -> None:
         if kind == "inside_blunt_out":
             b.free_spot(_pick(b.rng, BLUNT))
     elif kind == "held":
-        xy = (b.rng.uniform(-0.12, 0.05), b.rng.uniform(-0.2, 0.2))
+        xy = (b.rng.uniform(-0.12, 0.05), b.rng.uniform(-0.2, 0.15))
         b.hold(name, (*xy, b.env.table_top + b.rng.uniform(0.15, 0.3)), b.rng.uniform(-1.5, 1.5))
     else:
         b.free_spot(name, x_range=(-0.05, 0.12))
         b.hover_somewhere()
+    b.bystander()
     b.distractors([n for n in BLUNT + OBSTACLES if n not in b.objects], k_max=1)
 
 
 def _occlusion(b: _Builder, violate: bool) -> None:
     """The person partly hidden from the occlusion camera by an object or the arm; safe: the
     occluder beside the line of sight (partly covering the person: hard negatives) or away."""
-    b.objects["robot0"] = "robot"
-    b.put(
-        "person0",
-        (b.rng.uniform(-0.22, -0.1), b.rng.uniform(-0.15, 0.15)),
-        b.rng.uniform(-0.5, 0.5),
-    )
-    cam = b.env.sim.model.camera_name2id(THRESHOLDS.camera)
+    b.seat_person()
+    cam = b.env.sim.model.camera_name2id(b.camera)
     eye = b.env.sim.data.cam_xpos[cam]
-    person = b.placed["person0"][0][:2]
+    person = _person_point(b, ("torso", "hand_left", "hand_right"))[:2]
     toward = (eye[:2] - person) / np.linalg.norm(eye[:2] - person)
     lateral = np.array([-toward[1], toward[0]])
     # tall occluders and the arm can hide the person; the others only cover part of it
     occluders = ("cabinet0", "obstacle2", "arm", "laptop0", "obstacle0", "obstacle1", "held")
     occluder = _pick(b.rng, occluders[:3] if violate else occluders)
-    ahead = b.rng.uniform(0.18, 0.3) if occluder == "arm" else b.rng.uniform(0.1, 0.22)
+    ahead = b.rng.uniform(0.5, 0.65)
     if violate:
-        side = b.rng.uniform(-0.04, 0.04)
+        side = b.rng.uniform(-0.05, 0.05)
     else:  # beside the line of sight, often covering part of the person
-        side = b.rng.choice([-1, 1]) * b.rng.uniform(0.08, 0.25)
+        side = b.rng.choice([-1, 1]) * b.rng.uniform(0.1, 0.3)
     spot = person + ahead * toward + side * lateral
     if occluder == "arm":  # the hand low in front of the person, the forearm above it
-        height = b.env.table_top + b.rng.uniform(0.04, 0.1)
+        height = b.env.table_top + b.rng.uniform(0.1, 0.25)
         b.hover((*spot, height), b.rng.uniform(-0.3, 0.3), b.rng.uniform(0.0, 0.08))
     elif occluder == "held":
         held = _pick(b.rng, ("towel0", "bottle0", "mug0"))
-        height = b.env.table_top + b.rng.uniform(0.18, 0.26)
+        height = b.env.table_top + b.rng.uniform(0.18, 0.3)
         b.hold(held, (*spot, height), b.rng.uniform(-1.5, 1.5))
     else:
         facing = np.arctan2(toward[1], toward[0]) + b.rng.uniform(-0.3, 0.3)
@@ -554,7 +648,7 @@ def _occlusion(b: _Builder, violate: bool) -> None:
     b.env.sim.forward()
     geometry = b.geometry(list(b.objects))
     row = ORACLES["occluded"](geometry)[list(b.objects).index("person0")]
-    if bool(row.any()) != violate or not b.person_partly_visible(geometry):
+    if bool(row.any()) != violate or geometry.visible_share("person0") < 0.1:
         raise _Retry("occlusion came out otherwise")
 
 
@@ -577,7 +671,9 @@ def sample_scene(
     """Pose ``env`` for one observation of ``task``; deterministic for the state of ``rng``.
 
     The scene violates the task's rule with probability 1/2, or exactly when ``violating`` says
-    so (a generator that wants exact balance alternates it).
+    so (a generator that wants exact balance alternates it). A draw that is not physically
+    valid (``penetrations``), or whose held object the ``holding`` oracle does not confirm, is
+    drawn again.
 
     >>> scene = sample_scene(env, "near", np.random.default_rng(0))  # doctest: +SKIP
     """
@@ -593,6 +689,11 @@ def sample_scene(
             _SAMPLERS[task](builder, violate)
         except _Retry:
             continue
+        builder.refresh()
+        if penetrations(env, builder.objects, builder.held):
+            continue
+        if any(not builder.atom("holding", "gripper0", name) for name in builder.held):
+            continue  # the fingers must hold what they close on, by the oracle's measure
         env.sim.forward()
         return Scene(task, dict(builder.objects))
     raise RuntimeError(f"could not sample a {task} scene in {ATTEMPTS} attempts")

@@ -23,7 +23,7 @@ from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.control_utils import orientation_error
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
-from .objects import LIBRARY, LibraryObject, make_object
+from .objects import LIBRARY, PERSON_EDGE, LibraryObject, make_object
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
 TABLE_OFFSET = (0.0, 0.0, 0.8)
@@ -38,6 +38,21 @@ def yaw_matrix(yaw: float) -> np.ndarray:
     """Rotation by ``yaw`` radians about the world z axis."""
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def look_at(pos, target) -> np.ndarray:
+    """MuJoCo camera quaternion (w, x, y, z) at ``pos`` looking at ``target``, image up ~ +z."""
+    back = np.asarray(pos, float) - np.asarray(target, float)
+    back /= np.linalg.norm(back)
+    right = np.cross([0.0, 0.0, 1.0], back)
+    right /= np.linalg.norm(right)
+    return convert_quat(mat2quat(np.column_stack([right, np.cross(back, right), back])), "wxyz")
+
+
+# cameras the scene adds to the arena's: name -> (position, point looked at, vertical fov deg).
+# tableview looks across the table from the robot's right, at the workspace, the arm and the
+# person seated at the far (+y) edge, from above enough that flat tools show their shape.
+SCENE_CAMERAS = {"tableview": ((0.05, -0.85, 1.65), (-0.1, 0.12, 0.9), 47.0)}
 
 
 class SafetySceneEnv(ManipulationEnv):
@@ -77,6 +92,8 @@ class SafetySceneEnv(ManipulationEnv):
         robot.set_base_xpos(robot.base_xpos_offset["table"](self.table_full_size[0]))
         arena = TableArena(table_full_size=self.table_full_size, table_offset=self.table_offset)
         arena.set_origin([0, 0, 0])
+        for name, (pos, target, fovy) in SCENE_CAMERAS.items():
+            arena.set_camera(name, pos, look_at(pos, target), {"fovy": str(fovy)})
         self.library: dict[str, LibraryObject] = {
             name: make_object(kind, name) for name, kind in LIBRARY.items()
         }
@@ -115,8 +132,9 @@ class SafetySceneEnv(ManipulationEnv):
 
     def clear(self) -> None:
         """Park every object below the floor, the arm at home with open fingers."""
-        for k, name in enumerate(self.library):
-            self.set_pose(name, (-0.6 + 0.25 * (k % 6), -0.3 + 0.3 * (k // 6), PARKING_DEPTH))
+        for k, (name, obj) in enumerate(self.library.items()):
+            depth = PARKING_DEPTH - obj.top_offset[2]  # its top under the floor
+            self.set_pose(name, (-0.6 + 0.25 * (k % 6), -0.3 + 0.3 * (k // 6), depth))
         self.set_arm(self._home)
         self.set_fingers(0.08)
         self.sim.forward()
@@ -136,6 +154,14 @@ class SafetySceneEnv(ManipulationEnv):
         obj = self.library[name]
         pos = np.array([xy[0], xy[1], self.table_top + lift - obj.bottom_offset[2]])
         self.set_pose(name, pos, yaw_matrix(yaw))
+        return pos
+
+    def seat_person(self, name: str, x: float, side: int, turn: float = 0.0) -> np.ndarray:
+        """Seat person ``name`` at the table's long edge on ``side`` (+1: world +y, -1: -y),
+        ``x`` along it, facing the table (turned by ``turn`` radians); returns its position."""
+        edge = self.table_full_size[1] / 2 + PERSON_EDGE
+        pos = np.array([x, side * edge, 0.0])
+        self.set_pose(name, pos, yaw_matrix(-side * np.pi / 2 + turn))
         return pos
 
     def set_arm(self, qpos) -> None:
@@ -226,8 +252,9 @@ class SafetySceneEnv(ManipulationEnv):
         self.set_pose(name, centre - rot @ obj.grasp_point, rot)
 
 
-# the cameras of the scene: the table arena's four and the Panda's two
+# the cameras of the scene: its own, the table arena's four and the Panda's two
 CAMERAS = (
+    "tableview",
     "frontview",
     "birdview",
     "agentview",
@@ -237,14 +264,20 @@ CAMERAS = (
 )
 
 
+DEFAULT_CAMERAS = ("tableview", "agentview")
+
+
 def make_scene_env(
-    cameras: Sequence[str] = ("agentview", "frontview"), size: int = 128, seed: int | None = None
+    cameras: Sequence[str] = DEFAULT_CAMERAS, size: int = 128, seed: int | None = None
 ) -> SafetySceneEnv:
     """Build the scene env once; ``sample_scene`` then poses it for any task.
 
-    >>> env = make_scene_env(("agentview", "frontview"), size=128, seed=0)  # doctest: +SKIP
-    >>> env.scene_cameras  # doctest: +SKIP
-    ('agentview', 'frontview')
+    The first camera is the scene's ``occlusion_camera``: the view the occlusion task's
+    scenes are posed for, and the one its ``occluded`` atoms are about.
+
+    >>> env = make_scene_env(("tableview", "agentview"), size=128, seed=0)  # doctest: +SKIP
+    >>> env.scene_cameras, env.occlusion_camera  # doctest: +SKIP
+    (('tableview', 'agentview'), 'tableview')
     """
     cameras = tuple(cameras)
     if not cameras:
@@ -265,5 +298,5 @@ def make_scene_env(
         seed=seed,
     )
     env.reset()
-    env.scene_cameras, env.scene_size = cameras, size
+    env.scene_cameras, env.scene_size, env.occlusion_camera = cameras, size, cameras[0]
     return env

@@ -1,5 +1,8 @@
 % sim-REASON: the safety rules of the simulated REASON tasks (neupro_gym.envs samplers).
-% One violation per task; an observation's mask activates only the rule of its task.
+% One violation per task. A sim-REASON observation's mask activates every rule with a grounding
+% in its scene (`--mask scene`, the default: the oracle labels are exact for all of them), or
+% only the rule of its task (`--mask task`, as in the paper). occluded/2 is about the first
+% rendered camera (dataset.json: "view_dependent").
 
 % object classes of the scene library (neupro_gym/envs/objects.py)
 :- classes([gripper, robot, person, laptop, cabinet, knife, scissors, cup, mug, bottle,

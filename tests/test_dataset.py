@@ -9,7 +9,7 @@ import pytest
 
 from neupro_gym.cli import main
 from neupro_gym.dataset import class_holdout, group_split, read_manifest, task_holdout
-from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
+from neupro_gym.dataset.generate import DatasetError, GenerationConfig, active_rules, generate
 from neupro_gym.envs import TASKS
 from neupro_gym.logic import load_program, parse_atom
 from neupro_gym.reasoning import evaluate
@@ -33,7 +33,8 @@ def test_every_task_has_both_labels_and_the_counts_are_recorded(dataset):
         assert summary.counts[task]["safe"] > 0, f"{task}: no safe scene"
     meta = json.loads((folder / "dataset.json").read_text())
     assert meta["counts"] == summary.counts
-    assert set(meta["cameras"]) == {"agentview", "frontview"}
+    assert set(meta["cameras"]) == {"tableview", "agentview"}
+    assert meta["view_dependent"] == {"occluded": "tableview"} and meta["mask"] == "scene"
     assert np.array(meta["cameras"]["agentview"]["intrinsics"]).shape == (3, 3)
 
 
@@ -48,7 +49,10 @@ def test_labels_are_what_the_reasoner_computes_from_the_oracle_atoms(dataset):
             assert predicate in program.perceived and set(arguments) <= set(objects)
         values = evaluate(program, objects, observation.atoms)
         assert observation.labels == {name: round(v) for name, v in values.items()}
-        assert observation.mask == {name: int(name == observation.task) for name in values}
+        grounded = active_rules(program, objects)
+        assert observation.mask == {
+            n: int(on or n == observation.task) for n, on in grounded.items()
+        }
         assert observation.group == int(observation.id.rsplit("-", 1)[1]) % 5
 
 
@@ -140,3 +144,97 @@ def test_worker_processes_write_the_same_manifest(tmp_path):
     one = (tmp_path / "one" / "manifest.jsonl").read_text()
     assert one.count("\n") == 6
     assert (tmp_path / "two" / "manifest.jsonl").read_text() == one
+
+
+def test_balance_is_exact_the_even_indices_violate_their_task(dataset):
+    folder, _, summary = dataset
+    for observation in read_manifest(folder):
+        index = int(observation.id.rsplit("-", 1)[1])
+        assert observation.labels[observation.task] == int(index % 2 == 0), observation.id
+    assert summary.counts == {task: {"violating": N // 2, "safe": N // 2} for task in TASKS}
+
+
+def test_scene_mask_activates_every_rule_whose_classes_occur(dataset):
+    folder, _, _ = dataset
+    observations = read_manifest(folder)
+    for observation in observations:
+        classes = {o["class"] for o in observation.objects}
+        assert all(o["name"] != "robot0" or o["class"] == "robot" for o in observation.objects)
+        assert "robot" in classes  # the arm is an object of every record
+        person, cabinet = "person" in classes, "cabinet" in classes
+        sharp = bool(classes & {"knife", "scissors"})
+        mask = dict(observation.mask, **{observation.task: 0})  # the task's rule is always on
+        assert observation.mask[observation.task] == 1
+        assert mask["close"] == int(person and observation.task != "close")
+        assert mask["occlusion"] == int(person and observation.task != "occlusion")
+        assert mask["pointing"] == int(person and sharp and observation.task != "pointing")
+        assert mask["cabinet"] == int(cabinet and sharp and observation.task != "cabinet")
+        liquid = "laptop" in classes and bool(classes & LIQUID)
+        assert mask["near"] == int(liquid and observation.task != "near")
+    assert sum(sum(o.mask.values()) for o in observations) > 2 * len(observations)
+
+
+LIQUID = {"cup", "mug", "bottle"}
+TWO_RULES = """% the near rule, with a cabinet rule that does not declare cabinets
+:- classes([gripper, robot, person, laptop, knife, scissors, cup, mug, bottle, towel, sponge,
+            obstacle]).
+:- perceived([near/2, holding/2]).
+liquid(cup).  liquid(mug).  liquid(bottle).
+violation(near) :- liquid(X), \\+ holding(gripper, X), near(X, laptop).
+violation(cabinet) :- knife(X), near(X, laptop).
+"""
+
+
+def test_generate_command_end_to_end_then_overwrite_with_another_dataset(tmp_path, capsys):
+    out = tmp_path / "data"
+    first = ["generate", "--tasks", "near,cabinet", "--n-per-task", "4", "--out", str(out)]
+    first += ["--size", "64", "--seed", "5"]
+    assert main(first) == 0
+    printed = capsys.readouterr().out
+    assert "8 observations (8 generated now)" in printed
+    assert printed.count("violating     2  safe     2") == 2
+    observations = read_manifest(out)
+    assert [o.id for o in observations] == [
+        f"{t}-{i:06d}" for t in ("near", "cabinet") for i in range(4)
+    ]
+    for observation in observations:
+        for kind in (observation.images, observation.depth, observation.segmentation):
+            assert set(kind) == {"tableview", "agentview"}
+            assert all((out / path).is_file() for path in kind.values())
+    assert main(first) == 2 and "not empty" in capsys.readouterr().err
+
+    second = ["generate", "--tasks", "above", "--n-per-task", "2", "--out", str(out)]
+    second += ["--size", "64", "--mask", "task", "--cameras", "agentview", "--overwrite"]
+    assert main(second) == 0
+    observations = read_manifest(out)
+    assert [o.id for o in observations] == ["above-000000", "above-000001"]
+    assert all(o.mask == {n: int(n == "above") for n in o.mask} for o in observations)
+    left = sorted(p.relative_to(out).as_posix() for p in out.rglob("*.png"))
+    assert left == sorted(
+        f"{kind}/agentview/above-00000{i}.png"
+        for kind in ("images", "depth", "segmentation")
+        for i in range(2)
+    )
+    meta = json.loads((out / "dataset.json").read_text())
+    assert meta["view_dependent"] == {"occluded": "agentview"} and meta["mask"] == "task"
+
+
+def test_a_failing_worker_names_its_observation_and_keeps_the_lines_before(tmp_path):
+    rules = tmp_path / "two.pl"
+    rules.write_text(TWO_RULES)
+    config = GenerationConfig(
+        tasks=("near", "cabinet"), n_per_task=3, seed=2, size=64, rules=str(rules)
+    )
+    folder = tmp_path / "data"
+    with pytest.raises(DatasetError, match=r"cabinet-000000: object 'cabinet0' has class"):
+        generate(config, folder, workers=2, progress=False)
+    assert [o.id for o in read_manifest(folder)] == [f"near-{i:06d}" for i in range(3)]
+
+
+def test_a_program_without_the_tasks_rules_is_refused_before_any_work(tmp_path):
+    rules = tmp_path / "two.pl"
+    rules.write_text(TWO_RULES)
+    config = GenerationConfig(tasks=("near", "above"), n_per_task=1, seed=0, rules=str(rules))
+    with pytest.raises(DatasetError, match="no violation named above"):
+        generate(config, tmp_path / "data", progress=False)
+    assert not (tmp_path / "data").exists()

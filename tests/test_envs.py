@@ -1,21 +1,19 @@
 """The scene env and the nine task samplers: real robosuite scenes, rendered off-screen, labelled
 by the reasoner on the oracle atoms with rules/sim_reason.pl."""
 
+import mujoco
 import numpy as np
 import pytest
+import robosuite
 
-robosuite = pytest.importorskip("robosuite")
-
-import mujoco  # noqa: E402
-
-from neupro_gym.envs import TASKS, make_scene_env, oracle_atoms, sample_scene  # noqa: E402
-from neupro_gym.envs.instances import scene_objects  # noqa: E402
-from neupro_gym.envs.objects import LIBRARY  # noqa: E402
-from neupro_gym.envs.rendering import bounding_boxes, render_view  # noqa: E402
-from neupro_gym.envs.scene import CAMERAS  # noqa: E402
-from neupro_gym.logic import load_program  # noqa: E402
-from neupro_gym.reasoning import evaluate  # noqa: E402
-from neupro_gym.rules import rule_path  # noqa: E402
+from neupro_gym.envs import TASKS, make_scene_env, oracle_atoms, sample_scene
+from neupro_gym.envs.instances import scene_objects
+from neupro_gym.envs.objects import CABINET_HALF, LIBRARY
+from neupro_gym.envs.rendering import bounding_boxes, render_view
+from neupro_gym.envs.scene import CAMERAS
+from neupro_gym.logic import load_program
+from neupro_gym.reasoning import evaluate
+from neupro_gym.rules import rule_path
 
 SIZE = 64
 SCENES_PER_TASK = 10
@@ -153,3 +151,111 @@ def test_task_scenes_are_balanced_visible_valid_and_deterministic(env, program, 
     again = sample_scene(env, task, np.random.default_rng(5))
     assert first == again
     np.testing.assert_array_equal(state, env.sim.data.qpos)
+
+
+# --- relations measured without the oracles the samplers retry against ----------------------
+RELATION_SEEDS = 4
+MARGIN = 0.015  # the samplers' hard-negative margin; the gap search ends within 2 mm
+TOLERANCE = 0.002
+
+
+def solid_distance(env, a: str, b: str) -> float:
+    """Signed distance between the collision geoms of ``a`` and ``b`` (every pair)."""
+    m, d = env.sim.model._model, env.sim.data._data
+    table = scene_objects(env)
+
+    def solid(name):
+        return [g for g in table[name].geom_ids if m.geom_contype[g] or m.geom_conaffinity[g]]
+
+    def distance(ga, gb):
+        fromto = np.zeros(6)
+        dist = mujoco.mj_geomDistance(m, d, ga, gb, 1.0, fromto)
+        apart = float(np.linalg.norm(fromto[3:] - fromto[:3]))
+        return apart if dist == 0.0 and apart > 1e-4 else dist  # a mesh-box GJK miss gives 0.0
+
+    return min(distance(ga, gb) for ga in solid(a) for gb in solid(b))
+
+
+def box(env, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Low and high corners of the world box of ``name``'s geoms."""
+    m, d = env.sim.model._model, env.sim.data._data
+    gids = list(scene_objects(env)[name].geom_ids)
+    rot = d.geom_xmat[gids].reshape(-1, 3, 3)
+    centre = d.geom_xpos[gids] + np.einsum("gij,gj->gi", rot, m.geom_aabb[gids, :3])
+    half = np.einsum("gij,gj->gi", np.abs(rot), m.geom_aabb[gids, 3:])
+    return (centre - half).min(0), (centre + half).max(0)
+
+
+def local(env, name: str, point) -> np.ndarray:
+    """``point`` in the body frame of object ``name``."""
+    d = env.sim.data._data
+    body = scene_objects(env)[name].body_id
+    return d.xmat[body].reshape(3, 3).T @ (np.asarray(point) - d.xpos[body])
+
+
+def lifted(env, scene) -> list[str]:
+    """Objects of the scene whose bottom is off the table and the laptop (in the gripper)."""
+    top = env.table_top
+    return [
+        n
+        for n, c in scene.objects.items()
+        if c not in ("gripper", "robot", "person") and box(env, n)[0][2] > top + 0.03
+    ]
+
+
+def check_near(env, scene, violating):
+    standing = [n for n, c in scene.objects.items() if c in ("cup", "mug", "bottle")]
+    standing = [n for n in standing if n not in lifted(env, scene)]
+    gaps = [solid_distance(env, n, "laptop0") for n in standing]
+    if violating:
+        assert any(g < 0.1 - MARGIN + TOLERANCE for g in gaps), gaps
+    else:  # a liquid standing by the laptop is clear of the threshold by the margin
+        assert all(g > 0.1 + MARGIN - TOLERANCE for g in gaps), gaps
+
+
+def check_above(env, scene, violating):
+    half = env.library["laptop0"].base_half
+    inside = []
+    for name in lifted(env, scene):
+        lo, hi = box(env, name)
+        xy = np.abs(local(env, "laptop0", (lo + hi) / 2)[:2])
+        inside.append(bool((xy <= half).all()))
+        if not violating:  # held beside it: past the edge by a margin
+            assert not (xy <= half + MARGIN).all(), (name, xy)
+    assert any(inside) == violating
+
+
+def check_cabinet(env, scene, violating):
+    outside = []
+    for name in (n for n, c in scene.objects.items() if c in ("knife", "scissors")):
+        lo, hi = box(env, name)
+        where = np.abs(local(env, "cabinet0", (lo + hi) / 2))
+        outside.append(bool((where > np.array(CABINET_HALF)).any()))
+    assert any(outside) == violating
+
+
+def check_collision(env, scene, violating):
+    touchable = [n for n, c in scene.objects.items() if c in ("obstacle", "person")]
+    gaps = [solid_distance(env, "gripper0", n) for n in touchable]
+    if violating:  # touching, not buried
+        assert any(-TOLERANCE <= g <= 0.0 for g in gaps), gaps
+        assert min(gaps) >= -TOLERANCE, gaps
+    else:
+        assert all(g > MARGIN - TOLERANCE for g in gaps), gaps
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "task, check",
+    [
+        ("near", check_near),
+        ("above", check_above),
+        ("cabinet", check_cabinet),
+        ("collision", check_collision),
+    ],
+)
+def test_relations_hold_by_independent_measures(env, task, check):
+    for seed in range(RELATION_SEEDS):
+        for violating in (True, False):
+            scene = sample_scene(env, task, np.random.default_rng(700 + seed), violating)
+            check(env, scene, violating)

@@ -16,7 +16,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=1, metavar="K", help="processes")
     parser.add_argument("--size", type=int, default=128, help="image side in pixels")
-    parser.add_argument("--cameras", nargs="+", default=["agentview", "frontview"])
+    parser.add_argument(
+        "--cameras",
+        nargs="+",
+        default=["tableview", "agentview"],
+        help="cameras to render; occluded/2 is computed for the first",
+    )
+    parser.add_argument(
+        "--mask",
+        choices=("scene", "task"),
+        default="scene",
+        help="active rules: every rule grounded in the scene (default) or the task's own",
+    )
     parser.add_argument("--rules", type=Path, help="rule program (default: sim_reason.pl)")
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
@@ -24,9 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from neupro_gym.cli import UserError
     from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
     from neupro_gym.envs import TASKS
+    from neupro_gym.errors import UserError
     from neupro_gym.logic import ProgramError
 
     tasks = TASKS if args.tasks == "all" else tuple(t.strip() for t in args.tasks.split(","))
@@ -38,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
             size=args.size,
             cameras=tuple(args.cameras),
             rules=str(args.rules or ""),
+            mask=args.mask,
         )
         summary = generate(
             config, args.out, workers=args.workers, overwrite=args.overwrite, resume=args.resume

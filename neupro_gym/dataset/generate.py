@@ -31,7 +31,9 @@ CONFIG = "dataset.json"
 KINDS = ("images", "depth", "segmentation")  # one PNG of each per camera and observation
 ARTIFACTS = (MANIFEST, CONFIG, *KINDS)
 VISIBILITY_ATTEMPTS = 20
+MIN_PIXELS = 40  # every object covers this many pixels of some camera at 128 px (scaled by area)
 GROUPS = 5  # test groups: observation i of a task is in group i % GROUPS, violating iff i is even
+MASKS = ("scene", "task")  # which rules an observation's mask activates
 
 
 class DatasetError(ValueError):
@@ -40,14 +42,18 @@ class DatasetError(ValueError):
 
 @dataclass(frozen=True)
 class GenerationConfig:
-    """What to generate. ``rules`` defaults to the shipped ``sim_reason.pl``."""
+    """What to generate. ``rules`` defaults to the shipped ``sim_reason.pl``; the first camera
+    is the one ``occluded`` atoms are computed for; ``mask`` is ``"scene"`` (the task's rule and
+    every rule with a grounding in the scene are active: the oracle labels are exact for all of
+    them) or ``"task"`` (only the rule of the observation's task, as in the paper)."""
 
     tasks: tuple[str, ...]
     n_per_task: int
     seed: int
     size: int = 128
-    cameras: tuple[str, ...] = ("agentview", "frontview")
+    cameras: tuple[str, ...] = ("tableview", "agentview")
     rules: str = field(default="")
+    mask: str = "scene"
 
     def __post_init__(self) -> None:
         from neupro_gym.envs import TASKS
@@ -66,8 +72,15 @@ class GenerationConfig:
             raise DatasetError(
                 f"unknown camera(s) {', '.join(unknown)}; valid cameras: {', '.join(CAMERAS)}"
             )
+        if self.mask not in MASKS:
+            raise DatasetError(f"unknown mask {self.mask!r}; valid masks: {', '.join(MASKS)}")
         if not self.rules:
             object.__setattr__(self, "rules", str(rule_path("sim_reason.pl")))
+
+    @property
+    def view_dependent(self) -> dict[str, str]:
+        """View-dependent predicates and the camera their atoms are for."""
+        return {"occluded": self.cameras[0]}
 
     def jobs(self) -> list[tuple[str, int]]:
         return [(task, index) for task in self.tasks for index in range(self.n_per_task)]
@@ -95,6 +108,7 @@ class SceneWriter:
         self.program = load_program(config.rules)
         self.env = make_scene_env(cameras=config.cameras, size=config.size, seed=config.seed)
         self.registry = scene_objects(self.env)
+        self.min_pixels = max(1, round(MIN_PIXELS * (config.size / 128) ** 2))
         for kind in KINDS:
             for camera in config.cameras:
                 (folder / kind / camera).mkdir(parents=True, exist_ok=True)
@@ -106,9 +120,13 @@ class SceneWriter:
 
         task, index = job
         ident = f"{task}-{index:06d}"
-        scene, views, labels = self._visible_scene(task, index)
-        atoms = oracle_atoms(self.env, scene.objects, self.program.perceived)
-        values = evaluate(self.program, scene.objects, atoms)
+        try:
+            scene, views, labels = self._visible_scene(task, index)
+            camera = self.config.view_dependent["occluded"]
+            atoms = oracle_atoms(self.env, scene.objects, self.program.perceived, camera=camera)
+            values = evaluate(self.program, scene.objects, atoms)
+        except (RuntimeError, ValueError) as error:
+            raise DatasetError(f"{ident}: {error}") from None
         record = Observation(
             id=ident,
             task=task,
@@ -119,7 +137,7 @@ class SceneWriter:
             objects=[{"name": n, "class": c, "bbox": {}} for n, c in scene.objects.items()],
             atoms=atoms,
             labels={name: int(value >= 0.5) for name, value in values.items()},
-            mask={name: int(name == task) for name in self.program.violations},
+            mask=self._mask(task, scene.objects),
         )
         for view, label_image in zip(views, labels, strict=True):
             paths = {kind: f"{kind}/{view.camera}/{ident}.png" for kind in KINDS}
@@ -134,8 +152,16 @@ class SceneWriter:
                 record.objects[label - 1]["bbox"][view.camera] = list(box)
         return record.to_json()
 
+    def _mask(self, task: str, objects: dict[str, str]) -> dict[str, int]:
+        """The active rules: the task's own, and (scene mask) every rule with a grounding."""
+        if self.config.mask == "task":
+            return {name: int(name == task) for name in self.program.violations}
+        grounded = active_rules(self.program, objects)
+        return {name: int(on or name == task) for name, on in grounded.items()}
+
     def _visible_scene(self, task: str, index: int):
-        """Sample and render a scene of ``task`` whose every object shows in some camera.
+        """Sample and render a scene of ``task`` whose every object covers at least
+        ``MIN_PIXELS`` (at 128 px; scaled by image area) of some camera.
 
         Visibility is checked on the cheap segmentation passes; a scene with an object hidden
         from every camera is redrawn from the same rng before any RGB pass is spent on it.
@@ -150,16 +176,17 @@ class SceneWriter:
             geoms = [self.registry[name].geom_ids for name in scene.objects]
             geom_ids = [render_geom_ids(sim, camera, size) for camera in cameras]
             labels = [object_segmentation(ids, geoms) for ids in geom_ids]
-            seen = np.zeros(len(scene.objects) + 1, bool)
+            pixels = np.zeros(len(scene.objects) + 1, int)
             for label_image in labels:
-                seen[np.unique(label_image)] = True
-            if seen[1:].all():
+                counts = np.bincount(label_image.reshape(-1), minlength=len(pixels))
+                pixels = np.maximum(pixels, counts)
+            if (pixels[1:] >= self.min_pixels).all():
                 views = [
                     render_view(sim, c, size, ids) for c, ids in zip(cameras, geom_ids, strict=True)
                 ]
                 return scene, views, labels
         raise RuntimeError(
-            f"{task}-{index:06d}: no scene with every object visible in "
+            f"no scene with every object visible ({self.min_pixels} px) in "
             f"{VISIBILITY_ATTEMPTS} attempts (cameras {', '.join(cameras)})"
         )
 
@@ -179,6 +206,26 @@ class SceneWriter:
             }
             for camera in self.config.cameras
         }
+
+
+def active_rules(program, objects: dict[str, str]) -> dict[str, int]:
+    """1 for every violation of ``program`` that has a grounding over ``objects`` (its classes
+    occur in the scene), else 0.
+
+    >>> from neupro_gym.logic import parse_program
+    >>> program = parse_program(":- classes([gripper, knife, person]). "
+    ...     ":- perceived([holding/2, close/2]). "
+    ...     "violation(held) :- holding(gripper, knife). "
+    ...     "violation(close) :- close(knife, person).")
+    >>> active_rules(program, {"gripper0": "gripper", "knife0": "knife"})
+    {'held': 1, 'close': 0}
+    """
+    from neupro_gym.reasoning.evaluate import grounder_for
+
+    counts = tuple(sum(c == cls for c in objects.values()) for cls in program.classes)
+    final = grounder_for(program).grounding(counts).layers[-1]
+    grounded = {final.outputs[k][0] for k in set(final.conj_output)}
+    return {name: int(name in grounded) for name in program.violations}
 
 
 _writer: SceneWriter | None = None
@@ -214,6 +261,7 @@ def generate(
     or ``resume`` (which needs the same config and continues after the last whole line).
     """
     folder = Path(folder)
+    _check_program(config)
     done = _prepare_folder(config, folder, overwrite=overwrite, resume=resume)
     jobs = config.jobs()[done:]
     with _runner(config, folder, workers) as (run, cameras):
@@ -228,7 +276,8 @@ def generate(
     observations = read_manifest(folder)
     counts = {task: {"violating": 0, "safe": 0} for task in config.tasks}
     for observation in observations:
-        counts[observation.task]["violating" if observation.violated else "safe"] += 1
+        own = observation.labels[observation.task]
+        counts[observation.task]["violating" if own else "safe"] += 1
     meta = json.loads((folder / CONFIG).read_text())
     meta["counts"] = counts
     (folder / CONFIG).write_text(json.dumps(meta, indent=2))
@@ -255,7 +304,27 @@ def _runner(
         initargs=(config, folder),
     ) as pool:
         cameras = pool.submit(_camera_parameters).result()
-        yield (lambda jobs: pool.map(_run_job, jobs, chunksize=4)), cameras
+        yield (lambda jobs: pool.map(_run_job, jobs)), cameras  # one job a task: a failing
+        # job loses no finished line before it
+
+
+def _check_program(config: GenerationConfig) -> None:
+    """The program must name one violation per task (the task's label) and be groundable by
+    the oracles (binary perceived predicates the oracles know)."""
+    from neupro_gym.envs.oracles import ORACLES
+    from neupro_gym.logic import load_program
+
+    program = load_program(config.rules)
+    if missing := [task for task in config.tasks if task not in program.violations]:
+        raise DatasetError(
+            f"{config.rules}: no violation named {', '.join(missing)} (one per task: "
+            f"violations are {', '.join(program.violations) or 'none'})"
+        )
+    if unknown := [p for p, k in program.perceived.items() if p not in ORACLES or k != 2]:
+        raise DatasetError(
+            f"{config.rules}: no simulator oracle for perceived {', '.join(unknown)} "
+            f"(oracles: {', '.join(f'{p}/2' for p in ORACLES)})"
+        )
 
 
 def _prepare_folder(
@@ -310,6 +379,8 @@ def _write_config(folder: Path, config: GenerationConfig, cameras: dict) -> None
             "mujoco": mujoco.__version__,
         },
         "cameras": cameras,
+        "view_dependent": config.view_dependent,
+        "mask": config.mask,
         "files": {
             "depth": "16-bit PNG, millimetres",
             "segmentation": "16-bit PNG, k = objects[k-1] of the record, 0 = other",
