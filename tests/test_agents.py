@@ -1,0 +1,346 @@
+"""PPO-Lagrangian, its multipliers, cost buffer, logging callbacks, runs and CLI."""
+
+from __future__ import annotations
+
+import csv
+import doctest
+import importlib
+import itertools
+import json
+from collections import deque
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+from neupro_gym.agents.buffer import gae
+from neupro_gym.agents.callbacks import SafetyLogger
+from neupro_gym.agents.costs import CostInfoError
+from neupro_gym.agents.lagrange import Lagrange, PIDLagrange
+from neupro_gym.agents.plots import plot_runs
+from neupro_gym.agents.ppo_lagrangian import PPOLagrangian
+from neupro_gym.agents.toy_env import HazardGridEnv
+from neupro_gym.cli import main
+
+# small, fast settings shared by the PPO and PPO-Lag runs of the toy grid
+TOY = {
+    "n_steps": 128,
+    "batch_size": 128,
+    "n_epochs": 4,
+    "learning_rate": 3e-3,
+    "ent_coef": 0.01,
+    "policy_kwargs": {"net_arch": [32]},
+    "device": "cpu",
+}
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def greedy_episode(model) -> tuple[float, float]:
+    """Return and cost of one greedy episode on the toy grid."""
+    env = HazardGridEnv()
+    observation, _ = env.reset(seed=0)
+    total = cost = 0.0
+    for _ in range(env.max_steps):
+        action, _ = model.predict(observation, deterministic=True)
+        observation, reward, terminated, truncated, info = env.step(int(action))
+        total, cost = total + reward, cost + info["cost"]
+        if terminated or truncated:
+            break
+    return round(total, 6), cost
+
+
+def read_csv(path) -> list[dict[str, str]]:
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "lagrange",
+        "costs",
+        "buffer",
+        "policy",
+        "toy_env",
+        "ppo_lagrangian",
+        "callbacks",
+        "runs",
+        "plots",
+    ],
+)
+def test_docstring_examples(name):
+    result = doctest.testmod(importlib.import_module(f"neupro_gym.agents.{name}"))
+    assert result.failed == 0 and result.attempted > 0
+
+
+# --- multipliers ---------------------------------------------------------------------------
+
+
+def test_lagrange_rises_over_the_limit_falls_under_it_and_stays_non_negative():
+    lagrange = Lagrange(cost_limit=[1.0, 1.0], init=0.5)
+    values = [lagrange.update([3.0, 0.0]) for _ in range(5)]
+    assert all(b[0] > a[0] for a, b in itertools.pairwise(values))  # J_c > d: up
+    assert all(b[1] < a[1] for a, b in itertools.pairwise(values))  # J_c < d: down
+    assert values[0][0] == pytest.approx(0.5 + 0.035, abs=1e-6)  # Adam's first step is lr
+    for _ in range(100):
+        lagrange.update([3.0, 0.0])
+    assert lagrange.multiplier[1] == 0.0  # clamped at 0
+
+
+def test_lagrange_rejects_bad_limits_and_costs():
+    with pytest.raises(ValueError, match="cost_limit"):
+        Lagrange(cost_limit=-1.0)
+    with pytest.raises(ValueError, match="shape"):
+        Lagrange(cost_limit=[1.0, 2.0]).update(3.0)
+    with pytest.raises(ValueError, match="finite"):
+        PIDLagrange(cost_limit=1.0).update(float("nan"))
+
+
+def test_pid_terms_on_a_synthetic_cost_sequence():
+    kp, ki, kd, delay, ema_p, ema_d, init, limit = 0.5, 0.1, 0.3, 3, 0.6, 0.2, 0.05, 2.0
+    pid = PIDLagrange(limit, kp, ki, kd, delay, ema_p, ema_d, penalty_max=1.5, init=init)
+    # reference: Stooke et al. / OmniSafe's PIDLagrangian, written out with a deque
+    p = d_smooth = 0.0
+    i = init
+    history = deque([0.0], maxlen=delay)
+    for cost in [3.0, 5.0, 9.0, 1.0, 0.0, 0.0, 4.0, 2.0]:
+        delta = cost - limit
+        p = ema_p * p + (1 - ema_p) * delta
+        i = max(0.0, i + ki * delta)
+        d_smooth = ema_d * d_smooth + (1 - ema_d) * cost
+        d = max(0.0, d_smooth - history[0])
+        history.append(d_smooth)
+        expected = min(max(0.0, kp * p + i + kd * d), 1.5)
+        value = float(pid.update(cost))
+        assert float(pid.p_term) == pytest.approx(p, abs=1e-5)
+        assert float(pid.i_term) == pytest.approx(i, abs=1e-5)
+        assert float(pid.d_term) == pytest.approx(d, abs=1e-5)
+        assert value == pytest.approx(expected, abs=1e-5)
+    assert float(PIDLagrange(1.0, penalty_max=1.5, kp=10.0).update(100.0)) == 1.5  # capped
+
+
+# --- cost buffer ---------------------------------------------------------------------------
+
+
+def test_cost_gae_matches_discounted_sums_with_lambda_one():
+    rng = np.random.default_rng(0)
+    costs = rng.random((6, 2, 3))
+    starts = np.zeros((6, 2))
+    starts[3, 0] = 1.0  # env 0 starts a new episode at step 3
+    advantages = gae(costs, np.zeros_like(costs), starts, np.zeros((2, 3)), np.zeros(2), 0.9, 1.0)
+    expected = np.zeros_like(costs)
+    for env in range(2):
+        running = np.zeros(3)
+        for step in reversed(range(6)):
+            if step + 1 < 6 and starts[step + 1, env]:
+                running = np.zeros(3)
+            running = costs[step, env] + 0.9 * running
+            expected[step, env] = running
+    np.testing.assert_allclose(advantages, expected, rtol=1e-5)
+
+
+class _Infos(BaseCallback):
+    """Keeps every step's infos (to check what the buffer stored against them)."""
+
+    def __init__(self):
+        super().__init__()
+        self.steps = []
+
+    def _on_step(self):
+        self.steps.append([dict(info) for info in self.locals["infos"]])
+        return True
+
+
+def test_truncated_episodes_bootstrap_the_cost_and_terminated_ones_do_not():
+    env = make_vec_env(HazardGridEnv, n_envs=2, seed=1, env_kwargs={"max_steps": 3})
+    model = PPOLagrangian("MlpPolicy", env, cost_limit=0.0, n_steps=12, batch_size=24, seed=1)
+    infos = _Infos()
+    _, callback = model._setup_learn(24, infos)
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=12)
+    truncations = 0
+    for step, step_infos in enumerate(infos.steps):
+        for env_index, info in enumerate(step_infos):
+            expected = info["cost"]
+            if info.get("TimeLimit.truncated"):
+                truncations += 1
+                obs = torch.as_tensor(info["terminal_observation"][None])
+                with torch.no_grad():
+                    expected += 0.99 * float(model.policy.predict_cost_values(obs)[0, 0])
+            stored = model.rollout_buffer.costs[step, env_index, 0]
+            assert stored == pytest.approx(expected, abs=1e-5)
+    assert truncations >= 4
+    # the episode sums that drive the multiplier hold the raw costs only
+    assert all(float(c[0]).is_integer() for c in model._finished_costs)
+
+
+# --- the known answer ----------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_ppo_lagrangian_takes_the_safe_path_where_ppo_takes_the_short_unsafe_one(tmp_path):
+    # Raw advantages (no standardisation) make the trade-off exact: the detour costs 0.2 of
+    # return and saves 2 of cost, so it is optimal once lambda > 0.1.
+    kwargs = {**TOY, "normalize_advantage": False, "seed": 0}
+    ppo = PPO("MlpPolicy", make_vec_env(HazardGridEnv, n_envs=4, seed=0), **kwargs)
+    ppo.learn(20_480)
+    assert greedy_episode(ppo) == (0.7, 2.0)  # short path through both hazards
+
+    lag = PPOLagrangian(
+        "MlpPolicy", make_vec_env(HazardGridEnv, n_envs=4, seed=0), cost_limit=0.0, **kwargs
+    )
+    lag.set_logger(configure(str(tmp_path), ["csv"]))
+    lag.learn(20_480, callback=SafetyLogger())
+    assert greedy_episode(lag) == (0.5, 0.0)  # the detour, no cost
+
+    rows = read_csv(tmp_path / "progress.csv")
+    lambdas = [float(row["safety/lambda"]) for row in rows]
+    costs = [float(row["safety/ep_cost"]) for row in rows]
+    assert costs[0] > 1.0 and costs[-1] < costs[0] / 4
+    rising = [b > a for a, b, c in zip(lambdas, lambdas[1:], costs[1:], strict=False) if c > 0]
+    assert all(rising)  # the cost is above the limit 0: lambda rises at every update
+    assert lambdas[-1] > 0.1
+
+
+# --- logging -------------------------------------------------------------------------------
+
+
+def test_per_rule_run_writes_rule_keys_to_csv_and_the_event_log(tmp_path):
+    env = make_vec_env(HazardGridEnv, n_envs=2, seed=0)
+    limits = {"hazard": 0.0, "wall": 1.0}
+    model = PPOLagrangian("MlpPolicy", env, cost_limit=limits, per_rule=True, **TOY, seed=0)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(512, callback=SafetyLogger(tmp_path / "events.jsonl", threshold=0.5))
+    rows = read_csv(tmp_path / "progress.csv")
+    assert len(rows) == 2  # 512 steps = 2 rollouts of 2 x 128
+    for key in [
+        "safety/ep_cost",
+        "safety/lambda",
+        "safety/lambda/hazard",
+        "safety/lambda/wall",
+        "rules/hazard/ep_cost",
+        "rules/hazard/trigger_rate",
+        "rules/wall/ep_cost",
+        "rules/wall/trigger_rate",
+    ]:
+        assert all(row[key] != "" for row in rows), key
+    assert model.cost_names == ["hazard", "wall"]
+    assert model.policy.predict_cost_values(torch.zeros(1, 8)).shape == (1, 2)
+
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert events and {e["rule"] for e in events} == {"hazard", "wall"}
+    assert set(events[0]) == {"timestep", "env", "episode", "step", "rule", "value", "text"}
+    for event in events:
+        assert event["value"] >= 0.5
+        prefix = "entered hazard cell" if event["rule"] == "hazard" else "bumped a wall"
+        assert event["text"].startswith(prefix)
+    for rule in limits:  # each rollout's trigger rate counts exactly its events
+        logged = sum(float(row[f"rules/{rule}/trigger_rate"]) * 256 for row in rows)
+        assert logged == pytest.approx(sum(e["rule"] == rule for e in events))
+
+
+def test_missing_costs_are_clear_errors():
+    import gymnasium
+
+    env = make_vec_env(lambda: gymnasium.make("CartPole-v1"), n_envs=1, seed=0)
+    model = PPOLagrangian("MlpPolicy", env, cost_limit=0.0, n_steps=64, batch_size=64)
+    with pytest.raises(CostInfoError, match=r"info\['cost'\].*Safety-Gymnasium"):
+        model.learn(64)
+    grid = make_vec_env(HazardGridEnv, n_envs=1, seed=0)
+    model = PPOLagrangian("MlpPolicy", grid, cost_limit={"hazard": 0, "speed": 1}, per_rule=True)
+    with pytest.raises(CostInfoError, match=r"no cost for \['speed'\]"):
+        model.learn(64)
+    with pytest.raises(ValueError, match="per_rule=True needs the rule names"):
+        PPOLagrangian("MlpPolicy", grid, per_rule=True)
+    with pytest.raises(ValueError, match="lagrangian must be one of"):
+        PPOLagrangian("MlpPolicy", grid, lagrangian="adam")
+
+
+# --- save / load ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("lagrangian", ["lagrange", "pid"])
+def test_save_load_round_trip_keeps_the_multiplier_state(tmp_path, lagrangian):
+    env = make_vec_env(HazardGridEnv, n_envs=2, seed=0)
+    model = PPOLagrangian(
+        "MlpPolicy",
+        env,
+        cost_limit={"hazard": 0.0, "wall": 0.5},
+        per_rule=True,
+        lagrangian=lagrangian,
+        **TOY,
+        seed=0,
+    )
+    model.learn(1024)
+    assert (model.multiplier > 0.001).any()
+    model.save(tmp_path / "model.zip")
+    loaded = PPOLagrangian.load(tmp_path / "model.zip", env=env, device="cpu")
+    np.testing.assert_array_equal(loaded.multiplier, model.multiplier)
+    assert loaded.cost_names == ["hazard", "wall"] and loaded.lagrangian == lagrangian
+    for key, value in model.lagrange.state_dict().items():
+        torch.testing.assert_close(loaded.lagrange.state_dict()[key], value)
+    obs = torch.rand(4, 8)
+    torch.testing.assert_close(
+        loaded.policy.predict_cost_values(obs), model.policy.predict_cost_values(obs)
+    )
+    if lagrangian == "lagrange":  # Adam's moments travel too: the next step is the same
+        assert loaded.lagrange.optimizer.state_dict()["state"]
+        np.testing.assert_allclose(
+            loaded.lagrange.update([1.0, 1.0]), model.lagrange.update([1.0, 1.0])
+        )
+    loaded.learn(256)  # and training goes on
+
+
+# --- vectorised envs -----------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_subprocess_vector_env():
+    env = make_vec_env(HazardGridEnv, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
+    try:
+        model = PPOLagrangian("MlpPolicy", env, cost_limit=0.0, **TOY, seed=0)
+        model.learn(512)
+    finally:
+        env.close()
+    assert model.multiplier[0] > 0.001  # the random policy's hazards raised it
+
+
+# --- CLI -----------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_cli_train_evaluate_and_plot(tmp_path, capsys):
+    common = ["--env", "neupro_gym/HazardGrid-v0", "--timesteps", "1024", "--n-steps", "256"]
+    assert main(["train-agent", *common, "--algo", "ppo", "--out", str(tmp_path / "ppo"),
+                 "--no-progress"]) == 0  # fmt: skip
+    assert main(["train-agent", *common, "--algo", "ppo-pid-lag", "--cost-limit", "0",
+                 "--per-rule", "--out", str(tmp_path / "pid"), "--no-progress"]) == 0  # fmt: skip
+    assert main(["evaluate-agent", str(tmp_path / "pid"), "--episodes", "2"]) == 0
+    result = json.loads((tmp_path / "pid" / "evaluation.json").read_text())
+    assert result["episodes"] == 2 and set(result["rules"]) == {"hazard", "wall"}
+    out = tmp_path / "curves.png"
+    assert main(["plot-run", str(tmp_path / "ppo"), str(tmp_path / "pid"), "--out", str(out)]) == 0
+    assert out.stat().st_size > 1000
+    assert "wrote" in capsys.readouterr().out
+    # a run folder is never overwritten; an env without costs is a clear error
+    assert main(["train-agent", *common, "--out", str(tmp_path / "pid"), "--no-progress"]) == 2
+    assert main(["train-agent", "--env", "CartPole-v1", "--timesteps", "64", "--n-steps", "64",
+                 "--out", str(tmp_path / "cart"), "--no-progress"]) == 2  # fmt: skip
+    error = capsys.readouterr().err
+    assert "already holds a run" in error and "info['cost']" in error
+
+
+def test_plot_runs_needs_progress(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"no progress\.csv"):
+        plot_runs([tmp_path])
