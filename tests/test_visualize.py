@@ -48,11 +48,17 @@ def test_labels_never_overlap_and_stay_inside_the_image(scene):
     size, boxes, names = scene
     sizes = [label_size(name, font_scale(size)) for name in names]
     rects = place_labels(boxes, sizes, (size, size))
-    assert all(r is not None for r in rects), "ten labels always fit in 128 px or more"
-    for rect, (w, h) in zip(rects, sizes, strict=True):
+    for i, (rect, (w, h)) in enumerate(zip(rects, sizes, strict=True)):
+        if rect is None:  # left out only when no spot of its size is free of earlier labels
+            free = np.ones((size - h + 1, size - w + 1), bool) if w <= size else np.zeros(0)
+            for x0, y0, x1, y1 in filter(None, rects[:i]):
+                free[max(0, y0 - h + 1) : y1, max(0, x0 - w + 1) : x1] = False
+            assert not free.any(), f"label {i} was left out though there was room"
+            continue
         x0, y0, x1, y1 = rect
         assert min(x0, y0) >= 0 and max(x1, y1) <= size
         assert (x1 - x0, y1 - y0) == (w, h)
+    rects = [r for r in rects if r is not None]
     for i, a in enumerate(rects):
         for b in rects[i + 1 :]:
             assert _disjoint(a, b), f"{a} overlaps {b}"

@@ -50,34 +50,48 @@ def place_labels(
     box, each as close as room allows to just above (else just below) its box, in order, and
     not over another small object's box where it can help it.
 
-    Every position of the image is considered (a summed-area table of the labels placed so
-    far), so a label is ``None`` only when no free spot of its size is left.
+    The free spots near the box are searched first, then every position of the image
+    (summed-area tables of the labels placed so far), so a label is ``None`` only when no
+    free spot of its size is left.
 
     >>> place_labels([(10, 20, 40, 60), (12, 22, 40, 60)], [(30, 10), (30, 10)], (100, 100))
     [(10, 10, 40, 20), (12, 60, 42, 70)]
     """
     height, width = shape
-    taken = np.zeros((height, width), np.int32)
+    taken = np.zeros((height, width), np.uint8)
+    # hiding another object costs: a box weighs more the smaller it is against a label
+    label_area = float(np.mean([w * h for w, h in sizes])) if sizes else 1.0
+    weights = [min(1.0, 4 * label_area / _area(box)) for box in boxes]
+    clutter = np.zeros((height, width), np.float64)
+    for (a0, b0, a1, b1), weight in zip(boxes, weights, strict=True):
+        clutter[max(b0, 0) : max(b1, 0), max(a0, 0) : max(a1, 0)] += weight
     placed: list[Box | None] = []
-    for i, ((x0, y0, _, y1), (w, h)) in enumerate(zip(boxes, sizes, strict=True)):
-        if w > width or h > height:
+    for (x0, y0, x1, y1), (w, h), weight in zip(boxes, sizes, weights, strict=True):
+        spot = None
+        if w <= width and h <= height:
+            near = (x0 - w, y0 - 3 * h, x1, y1 + 2 * h)  # top-left corners around the box
+            for left, top, right, bottom in (near, (0, 0, width, height)):
+                left, right = max(0, left), min(width - w, right)
+                top, bottom = max(0, top), min(height - h, bottom)
+                if left > right or top > bottom:
+                    continue
+                window = (slice(top, bottom + h), slice(left, right + w))
+                ys, xs = np.nonzero(_window_sums(taken[window], w, h) == 0)
+                if ys.size:
+                    hidden = _window_sums(clutter[window], w, h)[ys, xs]
+                    xs, ys = xs + left, ys + top
+                    own = np.clip(np.minimum(xs + w, x1) - np.maximum(xs, x0), 0, None)
+                    own *= np.clip(np.minimum(ys + h, y1) - np.maximum(ys, y0), 0, None)
+                    hidden = (hidden - weight * own) / (w * h)
+                    above = np.abs(xs - x0) + np.abs(ys - (y0 - h))
+                    below = np.abs(xs - x0) + np.abs(ys - y1) + 1  # above wins a tie
+                    k = int(np.argmin(np.minimum(above, below) + 4 * h * hidden))
+                    spot = (int(xs[k]), int(ys[k]))
+                    break
+        if spot is None:
             placed.append(None)
             continue
-        covered = _window_sums(taken, w, h)
-        ys, xs = np.nonzero(covered == 0)  # free top-left corners
-        if ys.size == 0:
-            placed.append(None)
-            continue
-        # hiding another small object costs: its box weighs more the smaller it is
-        clutter = np.zeros((height, width), np.float64)
-        for j, (a0, b0, a1, b1) in enumerate(boxes):
-            if j != i:
-                clutter[max(b0, 0) : b1, max(a0, 0) : a1] += min(1.0, 4 * w * h / _area(boxes[j]))
-        hidden = _window_sums(clutter, w, h)[ys, xs] / (w * h)
-        above = np.abs(xs - x0) + np.abs(ys - (y0 - h))
-        below = np.abs(xs - x0) + np.abs(ys - y1) + 1  # above wins a tie
-        k = int(np.argmin(np.minimum(above, below) + 4 * h * hidden))
-        x, y = int(xs[k]), int(ys[k])
+        x, y = spot
         taken[y : y + h, x : x + w] = 1
         placed.append((x, y, x + w, y + h))
     return placed
@@ -226,7 +240,9 @@ def _area(box: Sequence[int]) -> int:
 
 def _window_sums(image: np.ndarray, w: int, h: int) -> np.ndarray:
     """Sum of ``image`` over every ``w`` x ``h`` window, indexed by its top-left corner."""
-    table = np.pad(image.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    table = cv2.integral(
+        np.ascontiguousarray(image), sdepth=cv2.CV_64F
+    )  # (H + 1, W + 1), zero first row and column
     return table[h:, w:] - table[:-h, w:] - table[h:, :-w] + table[:-h, :-w]
 
 
