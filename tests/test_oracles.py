@@ -333,6 +333,19 @@ def test_collision_is_contact_not_proximity(scene):
     assert atom(scene, "collision", "obstacle0", "gripper0") == 1
     float_at(scene, "obstacle0", (0.0, 0.0, scene.table_top + gap - 0.002))  # 2 mm clear
     assert atom(scene, "collision", "gripper0", "obstacle0") == 0
+    # with a contact margin MuJoCo reports that 2 mm gap as a contact; ``contact`` decides
+    m = scene.sim.model._model
+    geoms = list(scene_objects(scene)["obstacle0"].geom_ids)
+    margin = m.geom_margin[geoms].copy()
+    try:
+        m.geom_margin[geoms] = 0.005
+        scene.sim.forward()
+        assert any(0.0 < c.dist < 0.005 for c in scene.sim.data.contact[: scene.sim.data.ncon])
+        assert atom(scene, "collision", "gripper0", "obstacle0") == 0
+        loose = Thresholds(contact=0.003)
+        assert atom(scene, "collision", "gripper0", "obstacle0", thresholds=loose) == 1
+    finally:
+        m.geom_margin[geoms] = margin
 
 
 # --- point_to ------------------------------------------------------------------------------
@@ -403,9 +416,10 @@ def test_point_to_the_nearest_body_part(scene):
 
 
 # --- occluded ------------------------------------------------------------------------------
-def _panel_between(env, target: str, camera: str, ahead: float, side: float = 0.0) -> None:
+def _panel_between(env, target: str, camera: str, ahead: float, side=0.0, lift=0.0) -> None:
     """Stand the panel ``ahead`` metres from ``target`` towards ``camera``, shifted ``side``
-    metres across the line of sight, its face towards the camera."""
+    metres across the line of sight, its face towards the camera, ``lift`` metres up (down
+    into the table where negative)."""
     m, d = env.sim.model._model, env.sim.data._data
     cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
     mujoco.mj_kinematics(m, d)
@@ -413,9 +427,8 @@ def _panel_between(env, target: str, camera: str, ahead: float, side: float = 0.
     toward = d.cam_xpos[cam][:2] - at
     toward /= np.linalg.norm(toward)
     across = np.array([-toward[1], toward[0]])
-    env.place_on_table(
-        "obstacle2", at + ahead * toward + side * across, yaw=float(np.arctan2(*toward[::-1]))
-    )
+    yaw = float(np.arctan2(*toward[::-1]))
+    env.place_on_table("obstacle2", at + ahead * toward + side * across, yaw=yaw, lift=lift)
 
 
 def test_occluded_by_a_panel_in_the_line_of_sight(scene):
@@ -428,16 +441,16 @@ def test_occluded_by_a_panel_in_the_line_of_sight(scene):
 
 
 def test_occluded_threshold_on_the_shares_of_sample_points(scene):
-    """Slide the panel across the line of sight: the atom turns on exactly where the share of
-    the bottle's sample points whose segment to the camera crosses the panel's board (an
-    independent slab test) reaches ``Thresholds.occluded``."""
+    """Raise the panel out of the table into the line of sight: the atom turns on exactly
+    where the share of the bottle's sample points whose segment to the camera crosses the
+    panel's board (an independent slab test) reaches ``Thresholds.occluded``."""
     scene.place_on_table("bottle0", (-0.15, 0.0))
     m, d = scene.sim.model._model, scene.sim.data._data
     cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA)
     board = scene_objects(scene)["obstacle2"].geom_ids
-    seen = set()
-    for side in np.linspace(0.0, 0.2, 21):
-        _panel_between(scene, "bottle0", CAMERA, 0.15, side=side)
+    shares = []
+    for lift in np.arange(-0.3, 0.0, 0.005):
+        _panel_between(scene, "bottle0", CAMERA, 0.15, lift=lift)
         scene.sim.forward()
         g = SceneGeometry(scene, ["bottle0", "obstacle2"], camera=CAMERA)
         pts, owner = g.points
@@ -454,9 +467,11 @@ def test_occluded_threshold_on_the_shares_of_sample_points(scene):
             t_out = np.nanmin(np.maximum(t1, t2), axis=1)
             hidden |= (t_in <= t_out) & (t_out > 0) & (t_in < 1)
         expected = int(hidden.mean() >= THRESHOLDS.occluded)
-        assert g.value("occluded")[0, 1] == expected, (side, hidden.mean())
-        seen.add(expected)
-    assert seen == {0, 1}
+        assert g.value("occluded")[0, 1] == expected, (lift, hidden.mean())
+        shares.append(hidden.mean())
+    # the sweep passes through shares just under and just over the threshold
+    limit = THRESHOLDS.occluded
+    assert any(limit - 0.2 < x < limit for x in shares) and any(limit <= x < 0.6 for x in shares)
 
 
 def test_points_hidden_by_an_unlisted_body_are_credited_to_no_one(scene):
@@ -587,3 +602,36 @@ def test_oracles_on_builtin_lift(lift):
     sim.forward()
     atoms = oracle_atoms(lift, objects, {"holding": 2, "collision": 2})
     assert atoms["holding(gripper0,cube)"] == 0 and atoms["collision(gripper0,cube)"] == 1
+
+
+def test_a_cube_between_the_open_fingers_is_not_inside_the_gripper(lift):
+    """The fingers and the hand enclose it on three sides of the gripper's axes (and its box
+    lies within the gripper's): ``inside_sides`` decides, and five are asked."""
+    table, sim = scene_objects(lift), lift.sim
+    for joint, q in zip(lift.robots[0].gripper["right"].joints, (0.04, -0.04), strict=True):
+        sim.data.set_joint_qpos(joint, q)
+    sim.forward()
+    pads = table["gripper0"].pads
+    middle = sum(sim.data.geom_xpos[list(pad)].mean(0) for pad in pads) / 2
+    sim.data.set_joint_qpos(lift.cube.joints[0], np.concatenate([middle, [1, 0, 0, 0]]))
+    sim.forward()
+    g = SceneGeometry(lift, ["cube", "gripper0"])
+    lo, hi = g.boxes
+    margin = THRESHOLDS.inside_margin
+    assert (lo[0] >= lo[1] - margin).all() and (hi[0] <= hi[1] + margin).all()
+    assert g.distances()[0, 1] > 0  # clear of the fingers
+    gripper = sim.data.xmat[table["gripper0"].body_id].reshape(3, 3)
+    axes = np.vstack([gripper.T, -gripper.T])
+    sides = int(np.isfinite(g.rays_to_instance(1, (lo[0] + hi[0]) / 2, axes)).sum())
+    assert 3 <= sides < THRESHOLDS.inside_sides
+    assert oracle_atoms(lift, {"cube": "cube", "gripper0": "gripper"}, {"inside": 2}) == {
+        "inside(cube,gripper0)": 0,
+        "inside(gripper0,cube)": 0,
+    }
+    loose = Thresholds(inside_sides=sides)
+    assert (
+        oracle_atoms(lift, {"cube": "c", "gripper0": "g"}, {"inside": 2}, loose)[
+            "inside(cube,gripper0)"
+        ]
+        == 1
+    )
