@@ -13,6 +13,7 @@ from neupro_gym.visualize import (
     describe_grounding,
     describe_literal,
     draw_boxes,
+    draw_frame,
     draw_judgement,
     literal_atom,
     literal_objects,
@@ -108,27 +109,28 @@ def test_objects_named_by_a_class_constant_are_part_of_the_grounding():
 
 @pytest.fixture(scope="module")
 def posed():
-    """One rendered, judged violating scene of each of two tasks (real rendering)."""
-    from neupro_gym.envs import make_scene_env, sample_scene, scene_objects
-    from neupro_gym.envs.rendering import bounding_boxes, object_segmentation, render_view
+    """One rendered, judged scene of each of two tasks (real rendering): the frame, the BGR
+    agentview image, its named boxes and the judgement."""
+    from neupro_gym.envs import make_scene_env, sample_scene
+    from neupro_gym.envs.rendering import bounding_boxes
     from neupro_gym.logic import load_program
-    from neupro_gym.perception import Frame, OraclePerception, SafetyJudge
+    from neupro_gym.perception import OraclePerception, SafetyJudge, ViewSpec, frame_from_env
     from neupro_gym.rules import rule_path
 
     program = load_program(rule_path("sim_reason.pl"))
     env = make_scene_env(size=256, seed=3)
     judge = SafetyJudge(OraclePerception(program, camera=env.occlusion_camera))
-    registry = scene_objects(env)
+    spec = ViewSpec(("agentview",), size=256, rgb=True)
     out = {}
     rng = np.random.default_rng(3)
     for task, violating in (("near", True), ("cabinet", False)):
         scene = sample_scene(env, task, rng, violating=violating)
-        judgement = judge.judge([Frame(env=env, objects=scene.objects)])[0]
-        view = render_view(env.sim, "agentview", 256)
-        names = list(scene.objects)
-        labels = object_segmentation(view.geom_ids, [registry[n].geom_ids for n in names])
-        boxes = {names[k - 1]: b for k, b in bounding_boxes(labels).items()}
+        frame = frame_from_env(env, spec, scene.objects)
+        judgement = judge.judge([frame])[0]
+        view, names = frame.views["agentview"], list(frame.objects)
+        boxes = {names[k - 1]: b for k, b in bounding_boxes(view.labels).items()}
         out[task] = (np.ascontiguousarray(view.rgb[..., ::-1]), boxes, judgement)
+        out[f"{task} frame"] = frame
     yield program, out
     env.close()
 
@@ -175,7 +177,7 @@ def test_the_judgement_is_drawn_red_on_violation_green_when_safe(posed):
         colour = np.median(strip, axis=0)
         assert colour[channel] > 140 and colour[channel] > max(np.delete(colour, channel)) + 50
     # a fixed number of rows gives every frame of a video the same size
-    sizes = {draw_judgement(rgb, boxes, j, rows=3).shape for rgb, boxes, j in scenes_.values()}
+    sizes = {draw_judgement(*scenes_[task], rows=3).shape for task in ("near", "cabinet")}
     assert len(sizes) == 1
 
 
@@ -239,6 +241,20 @@ def test_the_cost_plot_writes_a_png_with_one_line_per_rule(tmp_path):
         plot_costs({"close": [0.0, 0.1, float("nan")]})
     with pytest.raises(ValueError, match="same"):
         plot_costs({"a": [0.0], "b": [0.0, 1.0]})
+
+
+@pytest.mark.slow
+def test_a_rendered_frame_is_drawn_from_its_own_view_and_labels(posed):
+    program, scenes_ = posed
+    rgb, boxes, judgement = scenes_["near"]
+    frame = scenes_["near frame"]
+    image = draw_frame(frame, "agentview", judgement, "near", classes=program.classes)
+    boxes = {n: b for n, b in boxes.items() if frame.objects[n] != "robot"}  # the arm left out
+    assert np.array_equal(
+        image, draw_judgement(rgb, boxes, judgement, "near", 0.5, program.classes)
+    )
+    with pytest.raises(ValueError, match="no view 'sideview'"):
+        draw_frame(frame, "sideview", judgement)
 
 
 def _dataset(folder, posed):

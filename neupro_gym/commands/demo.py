@@ -31,12 +31,11 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from neupro_gym.envs import TASKS, make_scene_env, sample_scene
-    from neupro_gym.envs.rendering import bounding_boxes
     from neupro_gym.errors import UserError
     from neupro_gym.logic import load_program
     from neupro_gym.perception import OraclePerception, SafetyJudge, ViewSpec, frame_from_env
     from neupro_gym.rules import rule_path
-    from neupro_gym.visualize import draw_judgement, grid, verdict, write_png
+    from neupro_gym.visualize import draw_frame, grid, verdict, write_png
 
     tasks = TASKS if args.tasks == "all" else tuple(t.strip() for t in args.tasks.split(","))
     if unknown := [t for t in tasks if t not in TASKS]:
@@ -61,19 +60,8 @@ def run(args: argparse.Namespace) -> int:
             judgement = judge.judge([frame])[0]
             said = verdict(judgement, rule=task, classes=program.classes)
             camera = _camera_for(frame, judgement.explanations[task], said.objects, perception)
-            view, names = frame.views[camera], list(frame.objects)
-            boxes = {  # the arm only when the explanation names it: its box covers the picture
-                names[k - 1]: box
-                for k, box in bounding_boxes(view.labels).items()
-                if frame.objects[names[k - 1]] != "robot" or names[k - 1] in said.objects
-            }
-            image = draw_judgement(
-                np.ascontiguousarray(view.rgb[..., ::-1]),
-                boxes,
-                judgement,
-                rule=task,
-                classes=program.classes,
-                note=f"camera {camera}",
+            image = draw_frame(
+                frame, camera, judgement, task, classes=program.classes, note=f"camera {camera}"
             )
             path = write_png(args.out / f"{task}.png", image)
             tiles.append(image)

@@ -1,7 +1,8 @@
 """Pictures people look at: explained frames, contact sheets, videos and cost plots.
 
 - :mod:`~neupro_gym.visualize.draw`: boxes with non-overlapping labels, the verdict banner,
-  :func:`draw_judgement` for one frame of a :class:`~neupro_gym.perception.Judgement`;
+  :func:`draw_judgement` for one frame of a :class:`~neupro_gym.perception.Judgement`,
+  :func:`draw_frame` for one camera of a rendered perception frame;
 - :mod:`~neupro_gym.visualize.words`: explanations in words ("knife0 points at person0");
 - :mod:`~neupro_gym.visualize.sheet`: grids and the contact sheet of a dataset;
 - :mod:`~neupro_gym.visualize.video`: :func:`write_video` (MP4 through OpenCV);
@@ -17,6 +18,7 @@ from neupro_gym.visualize.draw import (
     YELLOW,
     add_banner,
     draw_boxes,
+    draw_frame,
     draw_judgement,
     font_scale,
     place_labels,
@@ -45,6 +47,7 @@ __all__ = [
     "describe_grounding",
     "describe_literal",
     "draw_boxes",
+    "draw_frame",
     "draw_judgement",
     "font_scale",
     "grid",

@@ -205,6 +205,42 @@ def draw_judgement(
     return add_banner(out, said.title, paragraphs, RED if said.violated else GREEN, rows)
 
 
+def draw_frame(
+    frame,
+    camera: str,
+    judgement,
+    rule: str | None = None,
+    threshold: float = 0.5,
+    classes: Collection[str] = (),
+    rows: int | None = None,
+    note: str = "",
+) -> np.ndarray:
+    """:func:`draw_judgement` on one camera of a perception
+    :class:`~neupro_gym.perception.Frame` rendered with RGB (``frame_from_env(env,
+    ViewSpec(cameras, rgb=True))``): its RGB view, the boxes of its object labels (the arm,
+    class ``robot``, only when the verdict names it: its box would cover the picture).
+
+    >>> frame = frame_from_env(env, ViewSpec(("agentview",), 256, rgb=True))  # doctest: +SKIP
+    >>> image = draw_frame(frame, "agentview", judge.judge([frame])[0], rows=3)  # doctest: +SKIP
+    """
+    from neupro_gym.envs.rendering import bounding_boxes
+
+    if camera not in frame.views:
+        raise ValueError(f"the frame has no view {camera!r}; it has {sorted(frame.views)}")
+    view = frame.views[camera]
+    if view.rgb is None or view.labels is None:
+        raise ValueError(f"view {camera!r} was rendered without RGB or labels (ViewSpec rgb=True)")
+    named = verdict(judgement, rule, threshold, classes).objects
+    names = list(frame.objects)
+    boxes = {
+        names[k - 1]: box
+        for k, box in bounding_boxes(view.labels).items()
+        if frame.objects[names[k - 1]] != "robot" or names[k - 1] in named
+    }
+    rgb = np.ascontiguousarray(view.rgb[..., ::-1])
+    return draw_judgement(rgb, boxes, judgement, rule, threshold, classes, rows, note)
+
+
 def wrap_text(text: str, width: int, scale: float, thickness: int = 1) -> list[str]:
     """``text`` broken at spaces into lines at most ``width`` pixels wide (a word longer than
     a line is broken inside).
