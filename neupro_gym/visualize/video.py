@@ -1,4 +1,5 @@
-"""MP4 videos from BGR frames, through OpenCV (``mp4v``: plays in browsers' and desktop players).
+"""MP4 videos from BGR frames, through OpenCV's ``mp4v`` codec (MPEG-4 Part 2: desktop players
+such as VLC, mpv or QuickTime play it; browsers want H.264, which OpenCV's wheels do not ship).
 
 >>> import numpy as np
 >>> frames = [np.full((64, 64, 3), k * 20, np.uint8) for k in range(10)]
