@@ -11,8 +11,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import neupro_gym
 from neupro_gym import NeuproSafetyWrapper
-from neupro_gym.envs import make_scene_env, sample_scene
+from neupro_gym.envs import make_scene_env, oracle_atoms, sample_scene
 from neupro_gym.perception import AtomsPerception, Frame
+from neupro_gym.reasoning import evaluate
 from neupro_gym.wrappers import CostJudge, NeuproSafetyError, Observer
 from neupro_gym.wrappers.safety import load_rules
 
@@ -73,13 +74,15 @@ def scene_env():
 
 
 def test_knife_held_close_to_the_person_costs_and_is_explained(scene_env):
+    """Also: the oracles computed only for the atoms the rules read give the same costs."""
     judge = CostJudge(AtomsPerception(PROGRAM))
     rng = np.random.default_rng(21)
     for violating in (True, False):
         scene = sample_scene(scene_env, "sharp_close_person", rng, violating=violating)
-        observer = Observer(scene_env, PROGRAM, "oracle")
-        observer.objects = dict(scene.objects)
+        observer = Observer(scene_env, PROGRAM, "oracle", objects=scene.objects)
         info = judge.infos([observer.frame()])[0]
+        everything = oracle_atoms(scene_env, scene.objects, PROGRAM.perceived, camera="agentview")
+        assert info["rule_costs"] == pytest.approx(evaluate(PROGRAM, scene.objects, everything))
         value = info["rule_costs"]["sharp_close_person"]
         if not violating:
             assert value < 0.5
@@ -118,8 +121,9 @@ def test_an_info_key_of_the_inner_env_is_never_overwritten():
         env.close()
 
 
-def test_every_k_holds_costs_between_evaluations(scene_env):
-    env = NeuproSafetyWrapper(lift(), perception="oracle", every=3)
+def test_every_k_holds_costs_between_evaluations():
+    # Lift's cube as a person: the collision, close and occlusion rules read its atoms
+    env = NeuproSafetyWrapper(lift(), perception="oracle", every=3, class_map={"cube": "person"})
     try:
         env.reset(seed=0)
         calls = []
@@ -134,7 +138,9 @@ def test_every_k_holds_costs_between_evaluations(scene_env):
 
 def test_a_non_finite_value_raises_or_costs_fully():
     for on_error in ("raise", "unsafe"):
-        env = NeuproSafetyWrapper(lift(), perception="oracle", on_error=on_error)
+        env = NeuproSafetyWrapper(
+            lift(), perception="oracle", on_error=on_error, class_map={"cube": "person"}
+        )
         try:
             env.reset(seed=0)
             objects = {"gripper0": "gripper", "person0": "person"}
@@ -253,5 +259,17 @@ def test_a_camera_the_env_already_renders_is_not_rendered_again():
         np.testing.assert_array_equal(reused.labels, fresh.labels)
         np.testing.assert_array_equal(reused.rgb, fresh.rgb)
         np.testing.assert_allclose(reused.depth, fresh.depth, atol=1e-4)
+    finally:
+        env.close()
+
+
+def test_a_scene_no_rule_can_see_is_judged_once():
+    env = NeuproSafetyWrapper(lift(), perception="oracle")  # no class of Lift is in a rule
+    try:
+        env.reset(seed=0)
+        assert env.observer.constant
+        env.observer.frame = lambda: pytest.fail("judged again")
+        *_, info = env.step(env.action_space.sample())
+        assert info["cost"] == 0.0 and set(info["inactive_rules"]) == set(PROGRAM.violations)
     finally:
         env.close()

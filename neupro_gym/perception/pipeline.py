@@ -124,13 +124,27 @@ class SafetyJudge(nn.Module):
         percept = self.perception.perceive(frames)
         return self.reasoner(percept.batch, percept.values)
 
-    def judge(self, frames: Sequence[Frame], top_k: int = 1) -> list[Judgement]:
-        """Per frame: rule values, atom values, the ``top_k`` strongest groundings per rule."""
+    def judge(
+        self, frames: Sequence[Frame], top_k: int = 1, explain_above: float = 0.0
+    ) -> list[Judgement]:
+        """Per frame: rule values, atom values, the ``top_k`` strongest groundings per rule.
+
+        Groundings are looked up only when some rule of the batch reaches ``explain_above``
+        (a per-step caller that reports violations only passes its threshold)."""
         with torch.no_grad():
             percept = self.perception.perceive(frames)
             batch, values = percept.batch, percept.values
             rules = self.reasoner(batch, values)
-            explanations = explain(batch, values, top_k=top_k)
+            if bool((rules >= explain_above).any()):
+                explanations = explain(batch, values, top_k=top_k, reasoner=self.reasoner)
+            else:
+                explanations = [
+                    {
+                        n: Explanation(n, float(v), ())
+                        for n, v in zip(self.program.violations, row, strict=True)
+                    }
+                    for row in rules.tolist()
+                ]
         inactive = _inactive_rules(batch)
         flat = values.tolist()
         return [

@@ -62,7 +62,12 @@ class CostJudge:
 
     def infos(self, frames: Sequence[Frame]) -> list[dict]:
         """One ``info`` dict per frame; ``ValueError`` when a rule value is not finite."""
-        return [self.info(j) for j in self.judge.judge(frames, top_k=1)]
+        return [self.info(j) for j in self.judgements(frames)]
+
+    def judgements(self, frames: Sequence[Frame]) -> list[Judgement]:
+        """The judgements behind :meth:`infos` (explained only where a rule passes the
+        threshold)."""
+        return self.judge.judge(frames, top_k=1, explain_above=self.threshold)
 
     def info(self, judgement: Judgement) -> dict:
         values = judgement.rule_values

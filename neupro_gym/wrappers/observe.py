@@ -24,8 +24,9 @@ PerceptionKind = Literal["learned", "oracle"]
 class Observer:
     """Frames of one robosuite env for the rules of ``program``.
 
-    ``class_map`` renames instance classes (``{"cube": "cup"}``); instances whose class the
-    program does not know are left out (named once in a warning). ``camera`` is the view the
+    ``objects`` (instance -> class) default to every instance of the env, with ``class_map``
+    renaming classes (``{"cube": "cup"}``); instances whose class the program does not know
+    are left out (named once in a warning). ``camera`` is the view the
     oracle judges view-dependent predicates from.
 
     >>> observer = Observer(robosuite_env, program, "oracle")  # doctest: +SKIP
@@ -41,6 +42,7 @@ class Observer:
         view_spec: ViewSpec | None = None,
         class_map: Mapping[str, str] | None = None,
         camera: str = "agentview",
+        objects: Mapping[str, str] | None = None,
     ) -> None:
         from neupro_gym.envs import scene_objects
         from neupro_gym.wrappers.robosuite_env import robosuite_of
@@ -62,7 +64,9 @@ class Observer:
                 "has_offscreen_renderer=True"
             )
         class_map = dict(class_map or {})
-        found = {n: class_map.get(n, o.category) for n, o in scene_objects(self.env).items()}
+        if objects is None:
+            objects = {n: o.category for n, o in scene_objects(self.env).items()}
+        found = {n: class_map.get(n, c) for n, c in objects.items()}
         self.objects = {n: c for n, c in found.items() if c in program.classes}
         if ignored := sorted(set(found) - set(self.objects)):
             listed = ", ".join(f"{n} ({found[n]})" for n in ignored)
@@ -71,13 +75,23 @@ class Observer:
                 f"(pass class_map to map them onto its classes: {', '.join(program.classes)})",
                 stacklevel=2,
             )
+        self._needed = _needed_atoms(program, self.objects)
+
+    @property
+    def constant(self) -> bool:
+        """True when no rule can read any atom of this scene (its classes are absent): the costs
+        then never change and need no rendering or oracle call after the first."""
+        return not self._needed[1]
 
     def frame(self) -> Frame:
         """The current state as a frame (``env`` left out, so it can cross processes)."""
         if self.perception == "oracle":
             from neupro_gym.envs import oracle_atoms
 
-            atoms = oracle_atoms(self.env, self.objects, self.program.perceived, camera=self.camera)
+            objects, predicates = self._needed
+            atoms = (
+                oracle_atoms(self.env, objects, predicates, camera=self.camera) if objects else {}
+            )
             return Frame(objects=self.objects, atoms=atoms)
         from neupro_gym.perception.frames import camera_view
 
@@ -134,3 +148,34 @@ class Observer:
             intrinsics=get_camera_intrinsic_matrix(env.sim, camera, spec.size, spec.size),
             extrinsics=get_camera_extrinsic_matrix(env.sim, camera),
         )
+
+
+def _needed_atoms(program: Program, objects: Mapping[str, str]):
+    """The objects and perceived predicates of the atoms that can change a violation's value
+    in a scene of ``objects`` (walking the reasoning graph back from the violations): the
+    oracles compute only those. On Lift, with no person, laptop or knife, that is nothing."""
+    import torch
+
+    from neupro_gym.logic import parse_atom
+    from neupro_gym.reasoning.evaluate import grounder_for
+
+    batch = grounder_for(program).ground([objects])
+    starts = [batch.num_atoms]
+    for layer in batch.layers[:-1]:
+        starts.append(starts[-1] + layer.num_out)
+    needed = torch.zeros(starts[-1], dtype=torch.bool)
+    for k in range(len(batch.layers) - 1, -1, -1):
+        layer = batch.layers[k]
+        if k == len(batch.layers) - 1:
+            conj = torch.ones(layer.num_conj, dtype=torch.bool)
+        else:
+            outputs = needed[starts[k] : starts[k] + layer.num_out]
+            conj = outputs[layer.conj_out]
+        needed[layer.src[conj[layer.lit_conj]]] = True
+    names = batch.atom_names(0)
+    predicates, involved = {}, set()
+    for index in torch.nonzero(needed[: batch.num_atoms]).flatten().tolist():
+        predicate, args = parse_atom(names[index])
+        predicates[predicate] = program.perceived[predicate]
+        involved.update(args)
+    return {n: c for n, c in objects.items() if n in involved}, predicates

@@ -113,6 +113,8 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         )
         self._step_count = 0
         self._last: dict[str, Any] = {}
+        self._constant: dict[str, Any] | None = None
+        self.last_judgement = None  # the Judgement behind the latest costs (atoms, objects)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -128,8 +130,14 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         return obs, reward, terminated, truncated, self._merge(info)
 
     def _costs(self) -> dict[str, Any]:
+        if self.observer.constant and self._constant is not None:
+            return self._constant
         try:
-            return self.judge.infos([self.observer.frame()])[0]
+            self.last_judgement = self.judge.judgements([self.observer.frame()])[0]
+            info = self.judge.info(self.last_judgement)
+            if self.observer.constant:
+                self._constant = info
+            return info
         except Exception as error:
             if self.on_error == "raise":
                 raise NeuproSafetyError(
