@@ -90,6 +90,7 @@ def test_words_for_negated_class_constant_and_unknown_literals():
     assert describe_literal("obstacle(box0)", classes={"obstacle"}) == "box0 is an obstacle"
     assert describe_literal("\\+wobbly(cup0)") == "cup0 is not wobbly"
     assert describe_literal("between(a,b)") == "between(a, b)"
+    assert describe_literal("\\+alarm") == "not alarm"
     literals = [("held(knife0)", 1.0), ("sharp(knife0)", 1.0), ("point_to(knife0,person0)", 1.0)]
     assert (
         describe_grounding(literals) == "knife0 is held, knife0 is sharp, knife0 points at person0"

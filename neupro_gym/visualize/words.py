@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Collection, Iterable, Mapping
 from dataclasses import dataclass
 
-from neupro_gym.logic import parse_atom
+from neupro_gym.logic import format_atom, parse_atom
 
 NEGATION = "\\+"
 CRISP = 0.05  # a literal value within this of 0 or 1 reads without its number
@@ -68,7 +68,7 @@ def describe_literal(text: str, value: float | None = None, classes: Collection[
     elif len(args) == 1:
         words = f"{args[0]} is {'not ' if negated else ''}{predicate.replace('_', ' ')}"
     else:
-        words = f"{'not ' if negated else ''}{predicate}({', '.join(args)})"
+        words = f"{'not ' if negated else ''}{format_atom(predicate, args).replace(',', ', ')}"
     if value is not None and CRISP < value < 1 - CRISP:
         words += f" ({_number(value)})"
     return words
