@@ -468,7 +468,7 @@ def _sight(g: SceneGeometry) -> tuple[np.ndarray, np.ndarray]:
 
 def point_to(g: SceneGeometry) -> np.ndarray:
     """a is a tool with a tip (``SceneObject.tip_site``: knife, scissors) and b lies in the cone
-    around its axis (from the grasp point through the tip; ``pointing_angle``,
+    around its axis (from its origin through the tip; ``pointing_angle``,
     ``pointing_range``): a sample point of b is in the cone, or the axis meets b's surface.
     Objects without a tip (grippers, cabinets, persons) point at nothing."""
     out = np.zeros((g.n, g.n), bool)
