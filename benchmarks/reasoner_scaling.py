@@ -1,37 +1,48 @@
-"""Scalability of the graph reasoner against the dense tensor baseline.
+"""Scalability of the graph reasoner against two dense baselines.
 
-Both reasoners evaluate the same generated programs on the same scenes, from the same
-grounding, and their outputs are checked to agree. For each configuration we measure
+Three reasoners evaluate the same generated programs on the same scenes from the same grounding,
+and their outputs are checked to agree:
+
+* ``graph``: :class:`~neupro_gym.reasoning.GraphReasoner` (index/scatter over literal edges, in
+  log space, one autograd function forward and backward);
+* ``strong dense``: :class:`~neupro_gym.reasoning.PaddedReasoner`, the dense baseline a reviewer
+  would write: it indexes only head atoms, pads to the most groundings per head over the
+  flattened batch, masks padded groundings instead of multiplying zeros into the product, and
+  evaluates each stratum once;
+* ``NSFR algorithm``: :class:`~neupro_gym.reasoning.TensorReasoner`, NSFR's dense algorithm as
+  published (a ``(C, G, S, L)`` index over every clause, atom and substitution slot, chained to
+  the fixpoint), the baseline of the paper's comparison.
+
+For each workload and reasoner we measure
 
 * training time per step: forward + backward of the BCE between the reasoner's outputs and
   random rule labels, through the reasoner into a learnable valuation (logits of every perceived
-  ground atom), plus an Adam step;
+  ground atom, through a sigmoid), plus an Adam step;
 * inference time: one forward pass under ``torch.no_grad()``;
-* peak memory of a training step.
+* peak memory of a training step, and the memory of the reasoner's index structures.
 
-Times are medians over repeated steps after a warm-up step (a step that takes over a second is
-timed twice, without warm-up), with one torch thread by default (``--threads``): on a machine
-whose cores are shared with other work, a second intra-op thread that gets descheduled stalls
-every parallel operator. Both reasoners always run with the same setting.
+Times are medians of at least ``--repeats`` calls after one warm-up call (more calls while the
+time budget lasts), at one torch thread and at all threads (``os.cpu_count()``); every variant
+gets the same treatment. On a machine whose cores are shared with other work, compare the
+ratios of one run, not absolute times across runs.
 
 Peak memory is the high-water mark of the bytes of tensor storage alive during one training
 step (after a warm-up step), counted exactly: a ``TorchDispatchMode`` sees every operator of the
 forward pass, the backward pass and the optimizer step and adds each output whose storage is new
 (not an input's, so views and in-place updates add nothing); a ``weakref.finalize`` on the
 storage subtracts it when it is freed. Buffers an operator allocates and frees inside itself are
-not seen. The persistent structures built once per batch (the graph's index tensors, the dense
-index tensor) and the valuation exist before the step and are reported apart as "structure".
+not seen. Index structures are built once per batch and exist before the step, so they are
+reported apart ("index").
 
-The default configuration follows the paper's comparison (102 rules) on realistic scenes: 8 to
-12 objects of 6 or more classes, rules of 2 to 4 body literals with negation, class constants,
-background knowledge and two levels of derived predicates; a sweep varies the number of rules
-(10 to 10,000) and of objects (4 to 50). The dense baseline is skipped where its predicted peak
-(the gathered ``(B, C, G, S, L)`` tensor, times the forward-chaining steps, times 6) exceeds
-``--dense-limit-gib``, and the table says so.
+Workloads: ``safety`` programs follow realistic safety rules (8 to 12 objects of 6 or more
+classes, 2 to 4 body literals with negation, class constants, background knowledge and two
+levels of derived predicates); the ``paper`` workload is shaped like the paper's comparison: few
+clauses (one per rule, no derived predicates) over one shared atom set (4 objects). A sweep
+varies the number of rules (10 to 10,000) and objects (4 to 50) at one thread. A dense baseline
+is skipped where its predicted peak exceeds ``--dense-limit-gib``, and the table says so.
 
-    .venv/bin/python benchmarks/reasoner_scaling.py            # full run, a few minutes
-    .venv/bin/python benchmarks/reasoner_scaling.py --quick    # smaller sweep
-    .venv/bin/python benchmarks/reasoner_scaling.py --json results.json
+    .venv/bin/python benchmarks/reasoner_scaling.py --json results.json   # full run
+    .venv/bin/python benchmarks/reasoner_scaling.py --quick               # smaller sweep
 """
 
 from __future__ import annotations
@@ -43,19 +54,18 @@ import math
 import os
 import platform
 import random
-import resource
 import statistics
 import sys
 import time
 import weakref
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_flatten
 
 from neupro_gym.logic import parse_program
-from neupro_gym.reasoning import GraphReasoner, Grounder, TensorReasoner
+from neupro_gym.reasoning import GraphReasoner, Grounder, PaddedReasoner, TensorReasoner
 
 CLASSES = [
     "gripper", "person", "knife", "scissors", "cup", "mug", "bottle", "towel", "sponge",
@@ -165,7 +175,31 @@ def make_scenes(count: int, objects: tuple[int, int], seed: int = 0) -> list[dic
     return scenes
 
 
+PAPER_RELATIONS = ["holding", "close", "near", "above"]
+
+
+def make_paper_program(num_rules: int, seed: int = 0) -> str:
+    """``num_rules`` single-clause rules of two or three literals over one shared atom set (four
+    classes, four binary and two unary perceived predicates), as in the paper's comparison."""
+    rng = random.Random(seed)
+    classes = ["gripper", "person", "knife", "cup"]
+    perceived = [f"{r}/2" for r in PAPER_RELATIONS] + [f"{p}/1" for p in PROPERTIES]
+    lines = [f":- classes([{', '.join(classes)}]).", f":- perceived([{', '.join(perceived)}])."]
+    for i in range(num_rules):
+        body = [f"{rng.choice(PAPER_RELATIONS)}(X, Y)", f"{rng.choice(classes)}(Y)"]
+        if rng.random() < 0.5:
+            body.append(f"{rng.choice(PROPERTIES)}(X)")
+        lines.append(f"violation(r{i}) :- {rng.choice(classes)}(X), {', '.join(body)}.")
+    return "\n".join(lines) + "\n"
+
+
+def make_paper_scenes(count: int) -> list[dict[str, str]]:
+    return [{"gripper0": "gripper", "person0": "person", "knife0": "knife", "cup0": "cup"}] * count
+
+
 # measurements ----------------------------------------------------------------------------------
+
+KINDS = {"graph": GraphReasoner, "strong dense": PaddedReasoner, "NSFR algorithm": TensorReasoner}
 
 
 @dataclass
@@ -173,46 +207,47 @@ class Case:
     rules: int
     objects: tuple[int, int]
     scenes: int
+    workload: str = "safety"
     seed: int = 0
 
     @property
     def label(self) -> str:
         lo, hi = self.objects
-        return (
-            f"{self.rules} rules, {lo}-{hi} objects"
-            if lo != hi
-            else (f"{self.rules} rules, {lo} objects")
-        )
+        objects = f"{lo}-{hi}" if lo != hi else str(lo)
+        return f"{self.workload}, {self.rules} rules, {objects} objects"
+
+
+@dataclass
+class Run:
+    """One reasoner on one workload; times per thread count (as a string key, for JSON)."""
+
+    train_ms: dict[str, float] = field(default_factory=dict)
+    infer_ms: dict[str, float] = field(default_factory=dict)
+    repeats: dict[str, int] = field(default_factory=dict)
+    peak_mib: float | None = None
+    index_mib: float | None = None
+    max_difference: float | None = None  # against the graph reasoner's outputs
+    skipped: str | None = None
 
 
 @dataclass
 class Figures:
-    rules: int
-    objects: list[int]
-    scenes: int
+    case: dict
     conjunctions: int
     edges: int
     perceived_atoms: int
-    dense_shape: list[int]
-    dense_fill: float  # literal edges / entries of the gathered dense tensor
-    graph_train_ms: float
-    graph_infer_ms: float
-    graph_structure_mib: float
-    dense_train_ms: float | None = None
-    dense_infer_ms: float | None = None
-    dense_structure_mib: float | None = None
-    graph_peak_mib: float | None = None
-    dense_peak_mib: float | None = None
-    dense_train_kernel_share: float | None = None  # share of CPU time spent in the kernel
-    max_difference: float | None = None
-    skipped: str | None = None
+    nsfr_shape: list[int]
+    runs: dict[str, Run]
 
 
 def build(case: Case):
-    program = parse_program(make_program(case.rules, case.seed))
-    scenes = make_scenes(case.scenes, case.objects, case.seed)
-    batch = Grounder(program).ground(scenes)
-    return program, batch
+    if case.workload == "paper":
+        program = parse_program(make_paper_program(case.rules, case.seed))
+        scenes = make_paper_scenes(case.scenes)
+    else:
+        program = parse_program(make_program(case.rules, case.seed))
+        scenes = make_scenes(case.scenes, case.objects, case.seed)
+    return program, Grounder(program).ground(scenes)
 
 
 def _step_fn(reasoner, batch, train: bool):
@@ -237,24 +272,20 @@ def _step_fn(reasoner, batch, train: bool):
     return train_step if train else infer_step
 
 
-def median_ms(fn, repeats: int, budget_s: float) -> float:
-    """Median wall time of ``fn`` in ms: one warm-up call, then at least ``repeats`` calls and
-    more until ``budget_s`` is spent (at most 50); a call over a second is timed twice, with no
-    warm-up."""
+def median_ms(fn, repeats: int, budget_s: float) -> tuple[float, int]:
+    """``(median wall time in ms, calls timed)``: one warm-up call, then ``repeats`` calls, and
+    more (up to 50) while ``budget_s`` lasts; after a warm-up over a second, exactly 3 calls."""
     t0 = time.perf_counter()
     fn()
-    first = time.perf_counter() - t0
-    if first > 1.0:
-        t0 = time.perf_counter()
-        fn()
-        return 1000 * statistics.median([first, time.perf_counter() - t0])
+    if time.perf_counter() - t0 > 1.0:
+        repeats, budget_s = 3, 0.0
     times: list[float] = []
     start = time.perf_counter()
     while len(times) < repeats or (time.perf_counter() - start < budget_s and len(times) < 50):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return 1000 * statistics.median(times)
+    return 1000 * statistics.median(times), len(times)
 
 
 class PeakMemory(TorchDispatchMode):
@@ -301,66 +332,67 @@ def tensor_bytes(*tensors: torch.Tensor) -> int:
     return sum(t.numel() * t.element_size() for t in tensors)
 
 
-def graph_structure(batch) -> int:
-    total = tensor_bytes(batch.atom_scene, batch.atom_pred, batch.atom_args)
-    for layer in batch.layers:
-        total += tensor_bytes(layer.src, layer.sign, layer.bias, layer.lit_conj, layer.conj_out)
-    return total
+def index_bytes(name: str, reasoner, batch) -> int:
+    """Bytes of the index structures a reasoner keeps for ``batch``."""
+    if name == "graph":
+        total = tensor_bytes(batch.atom_scene, batch.atom_pred, batch.atom_args)
+        for layer in batch.layers:
+            total += tensor_bytes(
+                layer.src, layer.sign, layer.bias, layer.lit_conj, layer.conj_out, layer.read
+            )
+        return total
+    if name == "strong dense":
+        return sum(tensor_bytes(p.index, p.mask) for p in reasoner.plan(batch))
+    return tensor_bytes(*(t for t in reasoner._plan(batch) if isinstance(t, torch.Tensor)))
 
 
-def dense_peak_estimate(shape, steps: int) -> int:
-    """Predicted peak bytes of a dense training step: the gathered ``(B, C, G, S, L)`` float32
-    tensor, times the forward-chaining steps, times 6 (measured on the default case)."""
-    b, c, g, s, ell = shape
-    return 4 * b * c * g * s * ell * steps * 6
+def predicted_peak(name: str, reasoner, batch) -> int:
+    """Bytes a dense training step is expected to hold at its peak: its largest gathered tensor
+    (float32), times the layers it runs, times 6 (measured on the default case)."""
+    if name == "strong dense":
+        return 4 * 6 * sum(p.index.numel() for p in reasoner.plan(batch))
+    return 4 * math.prod(reasoner.dense_shape(batch)) * len(batch.layers) * 6
 
 
-def measure(case: Case, dense_limit_gib: float, quick: bool) -> Figures:
+def measure(case: Case, threads: list[int], args) -> Figures:
     program, batch = build(case)
-    graph, dense = GraphReasoner(program), TensorReasoner(program)
-    shape = list(dense.dense_shape(batch))
-    reps, budget = (5, 0.3) if quick else (10, 1.0)
-    graph_train = _step_fn(graph, batch, True)
+    reasoners = {name: kind(program) for name, kind in KINDS.items()}
+    edges = sum(int(layer.src.numel()) for layer in batch.layers)
     figures = Figures(
-        rules=case.rules,
-        objects=list(case.objects),
-        scenes=case.scenes,
+        case=asdict(case),
         conjunctions=sum(layer.num_conj for layer in batch.layers),
-        edges=sum(int(layer.src.numel()) for layer in batch.layers),
+        edges=edges,
         perceived_atoms=batch.num_atoms,
-        dense_shape=shape,
-        dense_fill=sum(int(layer.src.numel()) for layer in batch.layers) / math.prod(shape),
-        graph_train_ms=median_ms(graph_train, reps, budget),
-        graph_infer_ms=median_ms(_step_fn(graph, batch, False), reps, budget),
-        graph_structure_mib=graph_structure(batch) / MIB,
-        graph_peak_mib=peak_mib(graph_train),
+        nsfr_shape=list(reasoners["NSFR algorithm"].dense_shape(batch)),
+        runs={},
     )
-    predicted = dense_peak_estimate(shape, len(batch.layers))
-    if predicted > dense_limit_gib * 2**30:
-        figures.skipped = f"dense: predicted peak {predicted / 2**30:.1f} GiB"
-        return figures
     values = torch.rand(batch.num_atoms, generator=torch.Generator().manual_seed(1))
     with torch.no_grad():
-        difference = (graph(batch, values) - dense(batch, values)).abs()
-    figures.max_difference = float(difference.max()) if difference.numel() else 0.0
-    _, index, _, target, violations = dense._plan(batch)
-    figures.dense_structure_mib = tensor_bytes(index, target, violations) / MIB
-    dense_train = _step_fn(dense, batch, True)
-    before = resource.getrusage(resource.RUSAGE_SELF)
-    figures.dense_train_ms = median_ms(dense_train, 2, budget)
-    after = resource.getrusage(resource.RUSAGE_SELF)
-    user, system = after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime
-    figures.dense_train_kernel_share = system / (user + system) if user + system else 0.0
-    figures.dense_infer_ms = median_ms(_step_fn(dense, batch, False), 2, budget)
-    figures.dense_peak_mib = peak_mib(dense_train)
+        reference = reasoners["graph"](batch, values)
+    for name, reasoner in reasoners.items():
+        run = figures.runs[name] = Run()
+        if name != "graph":
+            guess = predicted_peak(name, reasoner, batch)  # NSFR's: without building its index
+            if guess > args.dense_limit_gib * 2**30:
+                run.skipped = f"predicted peak {guess / 2**30:.1f} GiB"
+                continue
+            with torch.no_grad():
+                run.max_difference = float((reasoner(batch, values) - reference).abs().max())
+        run.index_mib = index_bytes(name, reasoner, batch) / MIB
+        for count in threads:
+            torch.set_num_threads(count)
+            for key, train in (("train_ms", True), ("infer_ms", False)):
+                ms, calls = median_ms(_step_fn(reasoner, batch, train), args.repeats, args.budget)
+                getattr(run, key)[str(count)] = ms
+                run.repeats[f"{key[:-3]}@{count}"] = calls
+        torch.set_num_threads(threads[0])
+        step = _step_fn(reasoner, batch, True)
+        step()
+        run.peak_mib = peak_mib(step)
     return figures
 
 
 # report -------------------------------------------------------------------------------------------
-
-
-def _ratio(a: float | None, b: float | None) -> str:
-    return f"{a / b:.1f}x" if a is not None and b else "-"
 
 
 def _ms(value: float | None) -> str:
@@ -373,30 +405,45 @@ def _mib(value: float | None) -> str:
     return f"{value:.3f}" if value < 1 else f"{value:.1f}" if value < 100 else f"{value:.0f}"
 
 
-def table(rows: list[Figures]) -> str:
+def _ratio(a: float | None, b: float | None) -> str:
+    return f"{a / b:.1f}x" if a is not None and b else "-"
+
+
+def table(rows: list[Figures], threads: list[int]) -> str:
+    """One line per workload and reasoner; ratios are the baseline's over the graph's."""
+    one, every = str(threads[0]), str(threads[-1])
+    counts = " / ".join(dict.fromkeys([one, every]))
     header = (
-        "| rules | objects | groundings | edges | dense (B,C,G,S,L), fill | train ms graph / dense "
-        "| speed-up | peak MiB graph / dense | less memory | infer ms graph / dense "
-        "| speed-up |"
+        f"| workload | edges | reasoner | train ms ({counts} threads) | infer ms ({counts}) | "
+        f"peak MiB | index MiB | train / infer / peak vs graph ({one} thread) |"
     )
-    lines = [header, "|" + "---|" * 11]
+    lines = [header, "|" + "---|" * 8]
     for r in rows:
-        objects = (
-            f"{r.objects[0]}-{r.objects[1]}"
-            if r.objects[0] != r.objects[1]
-            else (str(r.objects[0]))
-        )
-        graph_mem = _mib(r.graph_peak_mib)
-        dense_mem = _mib(r.dense_peak_mib)
-        lines.append(
-            f"| {r.rules} | {objects} | {r.conjunctions} | {r.edges} | "
-            f"{'x'.join(map(str, r.dense_shape))}, {r.dense_fill:.1e} | "
-            f"{_ms(r.graph_train_ms)} / {_ms(r.dense_train_ms)} | "
-            f"{_ratio(r.dense_train_ms, r.graph_train_ms)} | {graph_mem} / {dense_mem} | "
-            f"{_ratio(r.dense_peak_mib, r.graph_peak_mib)} | "
-            f"{_ms(r.graph_infer_ms)} / {_ms(r.dense_infer_ms)} | "
-            f"{_ratio(r.dense_infer_ms, r.graph_infer_ms)} |"
-        )
+        graph = r.runs["graph"]
+        for name, run in r.runs.items():
+            if run.skipped:
+                lines.append(
+                    f"| {Case(**r.case).label} | {r.edges} | {name} | skipped: {run.skipped} "
+                    "| | | | |"
+                )
+                continue
+            train = " / ".join(_ms(run.train_ms.get(t)) for t in dict.fromkeys([one, every]))
+            infer = " / ".join(_ms(run.infer_ms.get(t)) for t in dict.fromkeys([one, every]))
+            versus = (
+                "-"
+                if name == "graph"
+                else " / ".join(
+                    [
+                        _ratio(run.train_ms.get(one), graph.train_ms.get(one)),
+                        _ratio(run.infer_ms.get(one), graph.infer_ms.get(one)),
+                        _ratio(run.peak_mib, graph.peak_mib),
+                    ]
+                )
+            )
+            lines.append(
+                f"| {Case(**r.case).label} | {r.edges} | {name} | {train} | {infer} | "
+                f"{_mib(run.peak_mib)} | {_mib(run.index_mib)} | {versus} |"
+            )
     return "\n".join(lines)
 
 
@@ -412,98 +459,151 @@ def linear_fit(xs: list[float], ys: list[float]) -> dict:
     return {"slope": slope, "intercept": intercept, "r_squared": 1 - residual / total}
 
 
+def targets(row: Figures, baseline: str, goals: dict[str, float], thread: str) -> dict:
+    """``{"measured", "goal"}`` per ratio of ``baseline`` over the graph, at ``thread``."""
+    graph, other = row.runs["graph"], row.runs[baseline]
+    measured: dict[str, float | None] = dict.fromkeys(goals)
+    if not other.skipped:
+        measured = {
+            "train_speedup": other.train_ms[thread] / graph.train_ms[thread],
+            "memory_reduction": other.peak_mib / graph.peak_mib,
+            "infer_speedup": other.infer_ms[thread] / graph.infer_ms[thread],
+        }
+    return {k: {"measured": measured[k], "goal": goals[k]} for k in goals}
+
+
+def verdicts(title: str, found: dict) -> list[str]:
+    lines = [title]
+    for key, target in found.items():
+        measured, goal = target["measured"], target["goal"]
+        if measured is None:
+            lines.append(f"- {key.replace('_', ' ')}: not measured")
+        else:
+            verdict = "met" if measured >= goal else "NOT met"
+            lines.append(
+                f"- {key.replace('_', ' ')}: {measured:.1f}x (target {goal:g}x): {verdict}"
+            )
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="a smaller sweep, fewer repeats")
     parser.add_argument("--json", metavar="PATH", help="write the figures as JSON")
     parser.add_argument("--scenes", type=int, default=4, help="scenes per batch (default: 4)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed calls at least (>= 3)")
+    parser.add_argument("--budget", type=float, default=1.0, help="seconds per timing, at most")
     parser.add_argument(
         "--dense-limit-gib",
         type=float,
         default=6.0,
-        help="skip the dense baseline above this predicted peak (default: 6)",
+        help="skip a dense baseline above this predicted peak (default: 6)",
     )
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    if args.repeats < 3:
+        parser.error("--repeats must be at least 3")
+    if args.quick:
+        args.budget = min(args.budget, 0.3)
+    threads = sorted({1, os.cpu_count() or 1})
 
     main_case = Case(102, (8, 12), args.scenes)
+    crowded = Case(102, (25, 25), args.scenes)
+    paper = Case(102, (4, 4), args.scenes, workload="paper")
     if args.quick:
-        rule_sweep = [10, 1000, 10000]
-        object_sweep = [4, 50]
+        rule_sweep, object_sweep = [10, 1000], [4, 50]
     else:
-        rule_sweep = [10, 32, 102, 316, 1000, 3162, 10000]
-        object_sweep = [4, 8, 25, 50]
-    cases = [main_case]
-    cases += [Case(n, (10, 10), args.scenes) for n in rule_sweep]
-    cases += [Case(102, (n, n), args.scenes) for n in object_sweep]
-    rows = []
-    for case in cases:
-        started = time.perf_counter()
-        rows.append(measure(case, args.dense_limit_gib, args.quick))
-        print(
-            f"measured {case.label} in {time.perf_counter() - started:.1f} s",
-            file=sys.stderr,
-            flush=True,
-        )
-    main_row, sweep = rows[0], rows[1:]
-    print(f"## Graph vs dense reasoner: {main_case.label}, {args.scenes} scenes per batch\n")
-    print(table([main_row]))
-    print("\n## Sweep\n")
-    print(table(sweep))
-    edges = [float(r.edges) for r in sweep]
+        rule_sweep = [10, 32, 316, 1000, 3162, 10000]
+        object_sweep = [4, 8, 50]
+    headline = [main_case, crowded, paper]
+    sweep_cases = [Case(n, (10, 10), args.scenes) for n in rule_sweep]
+    sweep_cases += [Case(102, (n, n), args.scenes) for n in object_sweep]
+
+    def run_all(cases: list[Case], counts: list[int]) -> list[Figures]:
+        rows = []
+        for case in cases:
+            started = time.perf_counter()
+            rows.append(measure(case, counts, args))
+            print(
+                f"measured {case.label} in {time.perf_counter() - started:.1f} s",
+                file=sys.stderr,
+                flush=True,
+            )
+        return rows
+
+    main_rows = run_all(headline, threads)
+    sweep = run_all(sweep_cases, threads[:1])
+    print(f"## Graph reasoner against two dense baselines, {args.scenes} scenes per batch\n")
+    print(table(main_rows, threads))
+    print("\n## Sweep (one thread)\n")
+    print(table(sweep, threads[:1]))
+    fit_rows = [main_rows[0], main_rows[1], *sweep]
+    edges = [float(r.edges) for r in fit_rows]
     fit = {
-        "train_ms": linear_fit(edges, [r.graph_train_ms for r in sweep]),
-        "infer_ms": linear_fit(edges, [r.graph_infer_ms for r in sweep]),
-        "peak_mib": linear_fit(edges, [r.graph_peak_mib for r in sweep]),
+        key: linear_fit(edges, [getattr(r.runs["graph"], key)["1"] for r in fit_rows])
+        for key in ("train_ms", "infer_ms")
     }
-    print("\nGraph reasoner against the number of literal edges, over the sweep (least squares):")
+    fit["peak_mib"] = linear_fit(edges, [r.runs["graph"].peak_mib for r in fit_rows])
+    print("\nGraph reasoner against the number of literal edges (least squares, one thread):")
     for key, unit in [("train_ms", "ms"), ("infer_ms", "ms"), ("peak_mib", "MiB")]:
         f = fit[key]
         print(
             f"- {key.rsplit('_', 1)[0]}: {f['intercept']:.2f} {unit} + "
             f"{f['slope'] * 1e6:.1f} {unit} per million edges, R^2 = {f['r_squared']:.3f}"
         )
-    if main_row.dense_train_kernel_share is not None:
-        print(
-            f"\nAt 102 rules, {100 * main_row.dense_train_kernel_share:.0f}% of the dense training "
-            "step's CPU time is kernel time (mapping and zero-filling fresh pages for its large "
-            "tensors)."
-        )
-    skipped = [r for r in sweep if r.skipped]
-    if skipped:
-        print("\nDense baseline skipped:")
-    for r in skipped:
-        print(f"- {r.rules} rules, {r.objects[0]} objects: {r.skipped}")
-    goals = {"train_speedup": 10.0, "memory_reduction": 15.0, "infer_speedup": 2.0}
-    targets: dict[str, float | None] = dict.fromkeys(goals)
-    if not main_row.skipped:
-        targets = {
-            "train_speedup": main_row.dense_train_ms / main_row.graph_train_ms,
-            "memory_reduction": main_row.dense_peak_mib / main_row.graph_peak_mib,
-            "infer_speedup": main_row.dense_infer_ms / main_row.graph_infer_ms,
-        }
-    print("\nTargets at 102 rules:")
-    for key, goal in goals.items():
-        measured = targets[key]
-        if measured is None:
-            print(f"- {key.replace('_', ' ')}: not measured ({main_row.skipped})")
-        else:
-            verdict = "met" if measured >= goal else "NOT met"
-            print(f"- {key.replace('_', ' ')}: {measured:.1f}x (target {goal:.0f}x): {verdict}")
+    differences = [
+        run.max_difference
+        for r in main_rows + sweep
+        for run in r.runs.values()
+        if run.max_difference is not None
+    ]
+    print(f"\nLargest output difference to the graph reasoner: {max(differences):.1e}")
+
+    one = "1"
+    faithful = targets(
+        main_rows[0],
+        "NSFR algorithm",
+        {"train_speedup": 10.0, "memory_reduction": 15.0, "infer_speedup": 2.0},
+        one,
+    )
+    strong = targets(
+        main_rows[0],
+        "strong dense",
+        {"train_speedup": 2.0, "memory_reduction": 15.0, "infer_speedup": 2.0},
+        one,
+    )
+    crowded_strong = targets(
+        main_rows[1],
+        "strong dense",
+        {"train_speedup": 10.0, "memory_reduction": 15.0, "infer_speedup": 2.0},
+        one,
+    )
+    strong["train_speedup_25_objects"] = crowded_strong["train_speedup"]
+    paper_targets = targets(
+        main_rows[2],
+        "NSFR algorithm",
+        {"train_speedup": 9.1, "memory_reduction": 14.3, "infer_speedup": 1.6},
+        one,
+    )
+    print()
+    print("\n".join(verdicts("Targets against the NSFR algorithm, 102 rules:", faithful)))
+    print("\n".join(verdicts("Targets against the strong dense baseline, 102 rules:", strong)))
+    print("\n".join(verdicts("The paper's ratios on the paper-shaped workload:", paper_targets)))
     if args.json:
         report = {
             "machine": {
                 "python": platform.python_version(),
                 "torch": torch.__version__,
-                "threads": torch.get_num_threads(),
+                "threads": threads,
                 "cpus": os.cpu_count(),
                 "processor": platform.processor() or platform.machine(),
+                "load_average": os.getloadavg(),
             },
-            "main": asdict(main_row),
+            "main": [asdict(r) for r in main_rows],
             "sweep": [asdict(r) for r in sweep],
             "graph_linearity": fit,
-            "targets": {k: {"measured": targets[k], "goal": goals[k]} for k in goals},
+            "targets": faithful,
+            "targets_strong": strong,
+            "paper_workload": paper_targets,
         }
         with open(args.json, "w") as out:
             json.dump(report, out, indent=2)

@@ -139,6 +139,12 @@ class GroundedBatch:
         return self.layout.num_values
 
     @property
+    def atom_offsets(self) -> tuple[int, ...]:
+        """Where each scene's perceived atoms start in the value vector (one more entry at the
+        end: ``num_atoms``)."""
+        return self.layout.atom_offsets
+
+    @property
     def groundings(self) -> tuple[SignatureGrounding, ...]:
         """The grounding of each scene's signature (its ``counts`` name the signature)."""
         return self.layout.groundings
