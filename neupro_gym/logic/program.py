@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Literal as Kind
 
 from neupro_gym.logic.errors import Diagnostic
-from neupro_gym.logic.syntax import Clause, Literal
+from neupro_gym.logic.syntax import Clause, Literal, format_atom
 
 PredicateKind = Kind["class", "perceived", "derived"]
 
@@ -96,15 +96,12 @@ def format_clause(clause: Clause) -> str:
         return "_" if var.startswith("#") else var
 
     def literal(lit: Literal) -> str:
-        args = ", ".join(term(a) for a in lit.args)
-        text = f"{lit.predicate}({args})" if lit.args else lit.predicate
+        text = format_atom(lit.predicate, [term(a) for a in lit.args], ", ")
         return f"\\+ {text}" if lit.negated else text
 
     if clause.violation is not None:
-        head = f"violation({clause.violation})"
-    elif clause.head_args:
-        head = f"{clause.head}({', '.join(term(a) for a in clause.head_args)})"
+        head = format_atom("violation", [clause.violation])
     else:
-        head = clause.head
+        head = format_atom(clause.head, [term(a) for a in clause.head_args], ", ")
     body = [literal(lit) for lit in clause.body if not lit.implicit]
     return f"{head} :- {', '.join(body)}." if body else f"{head}."

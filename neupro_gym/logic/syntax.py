@@ -53,9 +53,10 @@ class Clause:
     violation: str | None = None
 
 
-def format_atom(predicate: str, args: tuple[str, ...] | list[str]) -> str:
-    """``predicate(a1,...,ak)`` without spaces; a 0-ary atom is its name alone."""
-    return f"{predicate}({','.join(args)})" if args else predicate
+def format_atom(predicate: str, args: tuple[str, ...] | list[str], sep: str = ",") -> str:
+    """``predicate(a1,...,ak)`` without spaces (the names of ground atoms; ``sep=", "`` for rule
+    text); a 0-ary atom is its name alone."""
+    return f"{predicate}({sep.join(args)})" if args else predicate
 
 
 def parse_atom(text: str) -> tuple[str, tuple[str, ...]]:
