@@ -152,14 +152,17 @@ def test_the_verdict_of_a_violation_names_the_rule_its_words_and_every_object(po
 def test_a_safe_frame_says_safe_with_its_highest_rule(posed):
     program, scenes_ = posed
     _, _, judgement = scenes_["cabinet"]
+    values = judgement.rule_values
     said = verdict(judgement, rule="cabinet", classes=program.classes)
-    assert not said.violated and said.title == "safe" and said.objects == ()
-    assert said.words == f"cabinet ({judgement.rule_values['cabinet']:.2f})"
-    highest, top = verdict(judgement), max(judgement.rule_values.values())
+    assert not said.violated and said.objects == ()
+    assert said.title == f"safe: cabinet ({values['cabinet']:.2f})"
+    fired = [r for r, v in values.items() if v >= 0.5]
+    assert len(said.others) == len(fired), "rules violated beside the one asked for are listed"
+    highest, top = verdict(judgement), max(values.values())
     if top == 0:
-        assert highest.words == "no rule fires"
+        assert highest.title == "safe" and highest.words == "no rule fires"
     elif top < 0.5:
-        assert highest.words.startswith("highest rule: ")
+        assert highest.title == "safe" and highest.words.startswith("highest rule: ")
     else:
         assert highest.violated and highest.value == top
 
@@ -187,8 +190,10 @@ def test_the_banner_wraps_long_text_instead_of_cutting_it():
     short = add_banner(frame, "safe", ["a"])
     long = add_banner(frame, "safe", ["hard_above_laptop sharp_close_person " * 3])
     assert long.shape[0] > short.shape[0] and long.shape[1] == 128
-    fixed = add_banner(frame, "safe", ["word " * 80], rows=2)
+    fixed = add_banner(frame, "safe", ["word " * 80], rows=2, footer="step 7")
     assert fixed.shape == add_banner(frame, "safe", ["a"], rows=2).shape
+    with pytest.raises(ValueError, match="rows"):
+        add_banner(frame, "safe", ["a"], rows=0)
     inside = add_banner(frame, "safe", ["a"], inside=True)
     assert inside.shape == frame.shape and inside[-1].any()
 

@@ -141,25 +141,33 @@ def add_banner(
     colour: tuple[int, int, int] = RED,
     rows: int | None = None,
     inside: bool = False,
+    footer: str = "",
 ) -> np.ndarray:
     """The frame with a ``colour`` strip below it: ``title`` in bold, then each paragraph,
-    all wrapped to the width (the first paragraph in white, the rest lighter), nothing cut.
+    all wrapped to the width (the first paragraph in white, the rest lighter), nothing cut,
+    and ``footer`` (a step, a camera) on the last line.
 
-    ``rows`` fixes the number of text lines under the title (a video needs every frame the
-    same size; a longer text ends in "..."); ``inside`` draws the strip over the bottom of the
-    frame instead of below it (tiles of a fixed size). Returns a new image.
+    ``rows`` fixes the number of text lines under the title, the footer's included (a video
+    needs every frame the same size; a longer text ends in "...", the footer stays);
+    ``inside`` draws the strip over the bottom of the frame instead of below it (tiles of a
+    fixed size). Returns a new image.
     """
+    if rows is not None and rows < 1:
+        raise ValueError(f"rows must be at least 1, got {rows}")
     width = frame.shape[1]
     scale = font_scale(width)
     lines = [(text, WHITE if k == 0 else LIGHT) for k, p in enumerate(paragraphs) if p
              for text in wrap_text(p, width - 8, scale)]  # fmt: skip
+    footers = [(text, LIGHT) for text in wrap_text(footer, width - 8, scale)][: rows or None]
     if rows is not None:
-        if len(lines) > rows:
+        rows -= len(footers)
+        if len(lines) > rows > 0:
             last, shade = lines[rows - 1]
             while last and _width(last + " ...", scale) > width - 8:
                 last = last[:-1]
             lines = [*lines[: rows - 1], (last + " ...", shade)]
-        lines += [("", WHITE)] * (rows - len(lines))
+        lines = lines[:rows] + [("", WHITE)] * (rows - len(lines))
+    lines += footers
     title_scale, title_step, step = scale * 1.2, round(34 * scale), round(28 * scale)
     titles = wrap_text(title, width - 8, title_scale, 2)
     strip_height = title_step * len(titles) + step * len(lines) + round(10 * scale)
@@ -191,7 +199,8 @@ def draw_judgement(
 ) -> np.ndarray:
     """A frame explained: boxes (the objects of the violated rule's strongest grounding in red)
     and a banner with the verdict ("VIOLATED: near (0.97)" on red, or "safe" on green), the
-    explanation in words, its atoms and ``note`` (the camera, the step). Arguments as
+    explanation in words, the other rules violated, its atoms and ``note`` (the camera, the
+    step: always shown, on the last line). Arguments as
     :func:`~neupro_gym.visualize.verdict`; ``rows`` as :func:`add_banner`. Draws on a copy;
     returns the taller image.
 
@@ -201,8 +210,10 @@ def draw_judgement(
     said = verdict(judgement, rule, threshold, classes)
     out = frame.copy()
     draw_boxes(out, boxes, highlight=set(said.objects))
-    paragraphs = [said.words, "  ".join(said.atoms), note]
-    return add_banner(out, said.title, paragraphs, RED if said.violated else GREEN, rows)
+    also = f"{'also ' if said.violated else ''}violated: {', '.join(said.others)}"
+    paragraphs = [said.words, also if said.others else "", "  ".join(said.atoms)]
+    colour = RED if said.violated else GREEN
+    return add_banner(out, said.title, paragraphs, colour, rows, footer=note)
 
 
 def draw_frame(

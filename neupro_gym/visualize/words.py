@@ -122,8 +122,10 @@ def literal_objects(
 @dataclass(frozen=True)
 class Verdict:
     """What a frame's banner says: ``title`` ("VIOLATED: near (0.97)" or "safe"), the
-    explanation in ``words``, the ``atoms`` behind it, and the ``objects`` to draw as
-    triggering. ``rule`` and ``value`` are the rule shown (the highest active one by default).
+    explanation in ``words``, the ``atoms`` behind it, the ``objects`` to draw as triggering,
+    and the ``others``: every other active rule at or over the threshold ("close (0.97)"),
+    highest first. ``rule`` and ``value`` are the rule shown (the highest active one by
+    default).
     """
 
     rule: str | None
@@ -133,6 +135,7 @@ class Verdict:
     words: str
     atoms: tuple[str, ...]
     objects: tuple[str, ...]
+    others: tuple[str, ...] = ()
 
 
 def verdict(
@@ -145,22 +148,28 @@ def verdict(
     """The verdict on one :class:`~neupro_gym.perception.Judgement`.
 
     ``rule`` picks the rule shown (default: the highest-valued active rule). A violated rule
-    (value >= ``threshold``) shows its strongest grounding in words and its atoms; a safe frame
-    shows the highest rule's value and the ``top_atoms`` highest atoms. ``classes`` (the
-    program's) leaves true class literals out of the words.
+    (value >= ``threshold``) shows its strongest grounding in words and its atoms. A safe
+    frame says "safe" with the highest rule's value (or "no rule fires") and the
+    ``top_atoms`` highest atoms; a safe asked-for rule says "safe: cabinet (0.02)".
+    ``classes`` (the program's) leaves true class literals out of the words.
 
     >>> from neupro_gym.perception import Frame, SafetyJudge  # doctest: +SKIP
     >>> verdict(judge.judge([frame])[0]).title  # doctest: +SKIP
     'VIOLATED: pointing (1.00)'
     """
     values = judgement.rule_values
+    active = [r for r in values if r not in judgement.inactive_rules]
     chosen = rule is None
     if rule is None:
-        active = [r for r in values if r not in judgement.inactive_rules] or list(values)
-        rule = max(active, key=lambda r: values[r]) if active else None
+        rule = max(active or values, key=lambda r: values[r]) if values else None
     elif rule not in values:
         raise ValueError(f"no rule {rule!r} in this judgement; it has {sorted(values)}")
     value = float(values[rule]) if rule is not None else 0.0
+    others = tuple(
+        f"{r} ({values[r]:.2f})"
+        for r in sorted(active, key=lambda r: -values[r])
+        if r != rule and values[r] >= threshold
+    )
     grounding = None
     if rule is not None and judgement.explanations[rule].groundings:
         grounding = judgement.explanations[rule].groundings[0]
@@ -173,25 +182,25 @@ def verdict(
             words=describe_grounding(grounding.literals, classes),
             atoms=tuple(literal_atom(t, v) for t, v in grounding.literals),
             objects=tuple(literal_objects(grounding.literals, grounding.substitution)),
+            others=others,
         )
     highest = sorted(judgement.atoms.items(), key=lambda item: -item[1])[:top_atoms]
+    if not chosen:
+        title, words = f"safe: {rule} ({value:.2f})", ""
+    elif rule is None or value == 0:
+        title, words = "safe", "no rule fires"
+    else:
+        title, words = "safe", f"highest rule: {rule} ({value:.2f})"
     return Verdict(
         rule=rule,
         value=value,
         violated=False,
-        title="safe",
-        words=_safe_words(rule, value, chosen),
+        title=title,
+        words=words,
         atoms=tuple(f"{a}={_number(v)}" for a, v in highest if v > 0),
         objects=(),
+        others=others,
     )
-
-
-def _safe_words(rule: str | None, value: float, chosen: bool) -> str:
-    """What a safe banner says of its rule: the highest one when it was picked, else the
-    asked-for one."""
-    if rule is None or (chosen and value == 0):
-        return "no rule fires"
-    return f"{'highest rule: ' if chosen else ''}{rule} ({value:.2f})"
 
 
 def _number(value: float) -> str:
