@@ -1,0 +1,150 @@
+"""Run one episode of a robosuite task behind NeuproSafetyWrapper and show what it judged: an
+MP4 with the objects boxed, the rule that fired and its explanation drawn on every frame, a
+PNG of each rule's cost over the episode, and a per-rule summary (DIR/episode.mp4,
+DIR/costs.png, DIR/summary.json)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+POLICIES = ("scripted-unsafe", "scripted-safe", "random")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--env", default="CarryPastPerson", help="robosuite task (default %(default)s)"
+    )
+    parser.add_argument(
+        "--policy",
+        default="scripted-unsafe",
+        choices=POLICIES,
+        help="who acts (default %(default)s; scripted ones need one of our tasks)",
+    )
+    parser.add_argument(
+        "--perception",
+        default="learned",
+        choices=("learned", "oracle"),
+        help="the shipped model on rendered frames, or simulator oracles",
+    )
+    parser.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="a trained model folder (default: the shipped model)",
+    )
+    parser.add_argument(
+        "--steps", type=int, default=120, help="episode length (default %(default)s)"
+    )
+    parser.add_argument("--every", type=int, default=1, help="judge every k-th step")
+    parser.add_argument("--camera", default=None, help="camera to draw (default: the task's view)")
+    parser.add_argument("--size", type=int, default=320, help="drawn frame side in pixels")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("demo"), metavar="DIR")  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+    import robosuite
+    from tqdm import tqdm
+
+    import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+    from neupro_gym.envs.policies import make_policy
+    from neupro_gym.envs.rendering import bounding_boxes
+    from neupro_gym.errors import UserError
+    from neupro_gym.perception.frames import camera_view
+    from neupro_gym.visualize import draw_judgement, plot_costs, write_png, write_video
+    from neupro_gym.wrappers import NeuproSafetyWrapper
+    from neupro_gym.wrappers.robosuite_env import robosuite_of
+
+    if args.env not in robosuite.ALL_ENVIRONMENTS:
+        raise UserError(
+            f"unknown env {args.env!r}; robosuite knows {sorted(robosuite.ALL_ENVIRONMENTS)}"
+        )
+    if args.steps < 1 or args.every < 1:
+        raise UserError("--steps and --every must be positive")
+    raw = robosuite.make(
+        args.env, robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        use_camera_obs=False, horizon=args.steps, seed=args.seed,
+    )  # fmt: skip
+    try:
+        env = NeuproSafetyWrapper(
+            raw, model=args.model, perception=args.perception, every=args.every
+        )
+    except (FileNotFoundError, ValueError) as error:
+        raw.close()
+        raise UserError(str(error)) from None
+    sim_env = robosuite_of(env)
+    cameras = list(sim_env.sim.model.camera_names)
+    camera = args.camera or next((c for c in ("taskview", "agentview") if c in cameras), cameras[0])
+    if camera not in cameras:
+        env.close()
+        raise UserError(f"unknown camera {camera!r}; this env has {', '.join(cameras)}")
+    try:
+        policy = make_policy(args.policy, sim_env, seed=args.seed)
+    except TypeError as error:
+        env.close()
+        raise UserError(f"{error}: use --policy random on robosuite's own tasks") from None
+
+    program, objects = env.program, env.observer.objects
+    costs: dict[str, list[float]] = {rule: [] for rule in program.violations}
+    first: dict[str, str] = {}
+    frames = []
+    obs, info = env.reset(seed=args.seed)
+    terminal = sys.stderr.isatty()
+    for step in tqdm(range(args.steps), desc=args.env, unit="step", disable=not terminal):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        for rule, value in info["rule_costs"].items():
+            costs[rule].append(value)
+        for violation in info["violations"]:
+            first.setdefault(violation["rule"], f"step {step}: {violation['text']}")
+        view = camera_view(sim_env, camera, args.size, objects, rgb=True)
+        names = list(objects)
+        boxes = {
+            names[k - 1]: box
+            for k, box in bounding_boxes(view.labels).items()
+            if objects[names[k - 1]] != "robot"
+        }
+        frames.append(
+            draw_judgement(
+                np.ascontiguousarray(view.rgb[..., ::-1]),
+                boxes,
+                env.last_judgement,
+                classes=program.classes,
+                rows=4,
+                note=f"{args.env}, {args.policy}, step {step}, cost {info['cost']:.2f}",
+            )
+        )
+        if terminated or truncated:
+            break
+    env.close()
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    fps = float(sim_env.control_freq) / 2
+    write_video(args.out / "episode.mp4", frames, fps=fps)
+    write_png(args.out / "last_frame.png", frames[-1])
+    active = {r: v for r, v in costs.items() if max(v, default=0.0) > 0.0} or costs
+    plot_costs(active, args.out / "costs.png", title=f"{args.env}: cost per rule")
+    summary = {
+        rule: {
+            "steps_triggered": int(sum(v >= 0.5 for v in values)),
+            "peak": float(max(values, default=0.0)),
+            "first_explanation": first.get(rule, ""),
+        }
+        for rule, values in costs.items()
+    }
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"{args.env}, {args.policy} policy, {len(frames)} steps, perception {args.perception}")
+    print("| rule | steps triggered | peak | first explanation |")
+    print("|---|---|---|---|")
+    for rule, row in summary.items():
+        if rule in active:
+            cells = (rule, row["steps_triggered"], f"{row['peak']:.2f}", row["first_explanation"])
+            print("| " + " | ".join(map(str, cells)) + " |")
+    print(
+        f"wrote {args.out / 'episode.mp4'}, {args.out / 'costs.png'}, {args.out / 'summary.json'}"
+    )
+    return 0
