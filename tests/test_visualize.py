@@ -1,6 +1,8 @@
 """Drawing: labels that never overlap, explanations in words, the verdict banner, videos and
 cost plots, on real rendered frames of the scene env."""
 
+import json
+
 import cv2
 import numpy as np
 import pytest
@@ -287,6 +289,7 @@ def _dataset(folder, posed):
             Observation(f"{task}-{k:06d}", task, k % 5, images, {}, {}, objects, {}, labels, mask)
         )
     (folder / MANIFEST).write_text("".join(r.to_json() + "\n" for r in records))
+    (folder / "dataset.json").write_text(json.dumps({"view_dependent": {"occluded": "tableview"}}))
     return records
 
 
@@ -298,7 +301,10 @@ def test_show_picks_tasks_and_wraps_long_task_names(tmp_path, posed, capsys):
 
     _dataset(tmp_path / "data", posed)
     out = tmp_path / "sheet.png"
-    assert main(["show", str(tmp_path / "data"), "--tasks", "near", "--out", str(out)]) == 0
+    assert main(["show", str(tmp_path / "data"), "--out", str(out)]) == 2
+    assert "no camera 'tableview'" in capsys.readouterr().err, "drawn from occluded's camera"
+    command = ["show", str(tmp_path / "data"), "--tasks", "near", "--camera", "agentview"]
+    assert main([*command, "--out", str(out)]) == 0
     assert cv2.imread(str(out)).shape == (256, 512, 3), "the two near records only"
     assert main(["show", str(tmp_path / "data"), "--tasks", "near,flying"]) == 2
     err = capsys.readouterr().err

@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 from collections.abc import Collection, Sequence
 from pathlib import Path
@@ -78,7 +79,9 @@ def contact_sheet(
     tasks: Collection[str] | None = None,
 ) -> np.ndarray:
     """A BGR image: a grid of ``n`` tiles drawn from the dataset in ``folder``, spread over
-    its tasks, or over ``tasks`` only."""
+    its tasks, or over ``tasks`` only, from ``camera``; by default the camera the dataset's
+    view-dependent labels (``occluded``) are about, as ``dataset.json`` records it, else the
+    first."""
     folder = Path(folder)
     observations = read_manifest(folder)
     if not observations:
@@ -92,5 +95,13 @@ def contact_sheet(
             )
         observations = [o for o in observations if o.task in tasks]
     chosen = pick_spread(observations, n)
-    camera = camera or next(iter(chosen[0].images))
+    camera = camera or _view_camera(folder) or next(iter(chosen[0].images))
     return grid([draw_observation(folder, o, camera, tile) for o in chosen])
+
+
+def _view_camera(folder: Path) -> str | None:
+    """The camera ``dataset.json`` says the ``occluded`` labels are for, if it says."""
+    meta = folder / "dataset.json"
+    if not meta.is_file():
+        return None
+    return json.loads(meta.read_text()).get("view_dependent", {}).get("occluded")
