@@ -32,7 +32,7 @@ from robosuite.utils.placement_samplers import UniformRandomSampler
 from .instances import scene_objects
 from .objects import CABINET_HALF, CABINET_WALL, LIBRARY
 from .oracles import ORACLES, THRESHOLDS, SceneGeometry
-from .scene import SafetySceneEnv, UnreachableError, yaw_matrix
+from .scene import REACHED, SafetySceneEnv, UnreachableError, yaw_matrix
 
 TASKS: tuple[str, ...] = (
     "occlusion",
@@ -198,7 +198,7 @@ class _Builder:
     def hover(self, pos, heading: float | None = None, opening: float = 0.08) -> None:
         """Empty gripper at ``pos``, pointing down."""
         heading = self.rng.uniform(-np.pi / 2, np.pi / 2) if heading is None else heading
-        if self.env.reach(pos, heading) > 5e-3:
+        if self.env.reach(pos, heading) > REACHED:
             raise _Retry("unreachable")
         self.env.set_fingers(opening)
         self.held = []

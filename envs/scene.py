@@ -27,6 +27,11 @@ from .objects import LIBRARY, PERSON_EDGE, LibraryObject, make_object
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
 TABLE_OFFSET = (0.0, 0.0, 0.8)
+REACHED = 5e-3  # metres: inverse kinematics closer than this reached its target
+# radians (orientation error) inverse kinematics settles for: near the wrist's limits the last
+# milliradians take hundreds of iterations, and a held object follows the pads' actual pose
+TURN_TOLERANCE = 0.01
+NULL_GAIN = 0.05  # share of the way back to the home configuration per iteration (null space)
 PARKING_DEPTH = -1.0  # metres below the floor: no camera sees through the floor
 
 
@@ -136,6 +141,7 @@ class SafetySceneEnv(ManipulationEnv):
             depth = PARKING_DEPTH - obj.top_offset[2]  # its top under the floor
             self.set_pose(name, (-0.6 + 0.25 * (k % 6), -0.3 + 0.3 * (k // 6), depth))
         self.set_arm(self._home)
+        self._last_reach: np.ndarray | None = None
         self.set_fingers(0.08)
         self.sim.forward()
         self._home_rot = self.sim.data.site_xmat[self._grip_site].reshape(3, 3).copy()
@@ -206,14 +212,24 @@ class SafetySceneEnv(ManipulationEnv):
     def reach(self, pos, heading: float = 0.0, iterations: int = 200) -> float:
         """Inverse kinematics: put the grip site at ``pos``, pointing down, facing ``heading``.
 
-        Damped least squares from the home configuration; returns the remaining position error
-        (metres). The arm stays at the best configuration found.
+        Damped least squares, warm-started from the last pose this scene reached (``clear``
+        forgets it; a sampler's next pose is usually a few centimetres away) and from the home
+        configuration when that fails; returns the remaining position error (metres). The arm
+        stays at the last configuration tried.
         """
+        if self._last_reach is not None:
+            err = self._solve(pos, heading, self._last_reach, iterations)
+            if err <= REACHED:
+                return err
+        return self._solve(pos, heading, self._home, iterations)
+
+    def _solve(self, pos, heading: float, start: np.ndarray, iterations: int) -> float:
         m, d = self.sim.model._model, self.sim.data._data
         target_rot = self.down_rotation(heading)
-        q = self._home.copy()
+        q = start.copy()
         jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        err = np.inf
+        dq = np.zeros(6)
+        err, last = np.inf, (np.inf, np.inf)
         for _ in range(iterations):
             d.qpos[self._arm_qpos] = q
             mujoco.mj_kinematics(m, d)
@@ -224,14 +240,24 @@ class SafetySceneEnv(ManipulationEnv):
                     orientation_error(target_rot, d.site_xmat[self._grip_site].reshape(3, 3)),
                 ]
             )
-            err = float(np.linalg.norm(e[:3]))
-            if err < 1e-4 and np.linalg.norm(e[3:]) < 1e-3:
-                break
+            err, turn = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+            if err < 1e-4 and (turn < TURN_TOLERANCE or last[1] - turn < 1e-4):
+                break  # there, or as turned as the joint limits let it get
+            if last[0] - err < 1e-6 and last[1] - turn < 1e-5:
+                break  # stalled
+            last = (err, turn)
             mujoco.mj_jacSite(m, d, jacp, jacr, self._grip_site)
             jac = np.vstack([jacp[:, self._arm_dofs], jacr[:, self._arm_dofs]])
-            dq = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), e)
-            q = np.clip(q + dq, self._arm_range[:, 0], self._arm_range[:, 1])
+            # a step towards home in the null space keeps the arm away from its joint limits:
+            # q += v + J^T (J J^T + l I)^-1 (e - J v), v = k (home - q)
+            v = NULL_GAIN * (self._home - q)
+            gram = jac @ jac.T + 1e-4 * np.eye(6)  # MuJoCo's Cholesky: no BLAS threads to wait on
+            mujoco.mju_cholFactor(gram, 0.0)
+            mujoco.mju_cholSolve(dq, gram, e - jac @ v)
+            q = np.clip(q + v + jac.T @ dq, self._arm_range[:, 0], self._arm_range[:, 1])
         d.qvel[self._arm_dofs] = 0.0
+        if err <= REACHED:
+            self._last_reach = q.copy()
         return err
 
     def hold(self, name: str, pos, heading: float = 0.0) -> None:
@@ -245,7 +271,7 @@ class SafetySceneEnv(ManipulationEnv):
         if obj.grasp_width is None:
             raise ValueError(f"{name} ({obj.category}) cannot be grasped")
         err = self.reach(pos, heading)
-        if err > 5e-3:
+        if err > REACHED:
             raise UnreachableError(f"target {np.round(pos, 3).tolist()} is out of the arm's reach")
         self.set_fingers(obj.grasp_width - 0.003)
         centre, rot = self.grip_frame()

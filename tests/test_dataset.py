@@ -19,6 +19,7 @@ N = 6  # per task: enough for both labels to occur in every task
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
+    """Six observations of every task (about a minute here: the tests using it are slow)."""
     folder = tmp_path_factory.mktemp("sim_reason")
     config = GenerationConfig(tasks=TASKS, n_per_task=N, seed=7, size=96)
     summary = generate(config, folder, progress=False)
@@ -72,6 +73,7 @@ def test_objects_are_visible_with_boxes_inside_the_image(dataset):
             assert depth.dtype == np.uint16 and 100 < np.median(depth) < 5000  # millimetres
 
 
+@pytest.mark.slow
 def test_same_seed_same_manifest_and_resume_after_interruption(dataset, tmp_path):
     folder, _, _ = dataset
     config = GenerationConfig(tasks=("near", "pointing"), n_per_task=3, seed=7, size=96)
@@ -137,6 +139,7 @@ def test_splits_hold_out_groups_classes_and_tasks(dataset):
         task_holdout(observations, {"juggling"})
 
 
+@pytest.mark.slow
 def test_worker_processes_write_the_same_manifest(tmp_path):
     config = GenerationConfig(tasks=("close", "cabinet"), n_per_task=3, seed=3, size=64)
     generate(config, tmp_path / "one", workers=1, progress=False)
@@ -185,6 +188,7 @@ violation(cabinet) :- knife(X), near(X, laptop).
 """
 
 
+@pytest.mark.slow
 def test_generate_command_end_to_end_then_overwrite_with_another_dataset(tmp_path, capsys):
     out = tmp_path / "data"
     first = ["generate", "--tasks", "near,cabinet", "--n-per-task", "4", "--out", str(out)]
@@ -219,6 +223,7 @@ def test_generate_command_end_to_end_then_overwrite_with_another_dataset(tmp_pat
     assert meta["view_dependent"] == {"occluded": "agentview"} and meta["mask"] == "task"
 
 
+@pytest.mark.slow
 def test_a_failing_worker_names_its_observation_and_keeps_the_lines_before(tmp_path):
     rules = tmp_path / "two.pl"
     rules.write_text(TWO_RULES)
