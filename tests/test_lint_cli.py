@@ -58,3 +58,18 @@ def test_installed_command():
         check=False,
     )
     assert out.returncode == 0, out.stderr
+
+
+def test_recursion_and_empty_programs(tmp_path, capsys):
+    recursive = tmp_path / "recursive.pl"
+    recursive.write_text(
+        ":- classes([knife]).\np(X) :- knife(X), \\+ p(X).\nviolation(v) :- knife(X), p(X).\n"
+    )
+    empty = tmp_path / "empty.pl"
+    empty.write_text("% nothing yet\n")
+    assert main(["lint", str(recursive), str(empty)]) == 1
+    assert capsys.readouterr().out.splitlines() == [
+        f"{recursive}:2:19: recursion is not supported: p/1 -> p/1",
+        f"{empty}:1:1: warning: no violation rule: the program defines no cost channel",
+        f"{empty}: ok: 0 violations, 0 background and 0 derived predicates, 0 classes",
+    ]
