@@ -10,6 +10,8 @@ import pytest
 from neupro_gym.cli import main
 from neupro_gym.dataset import class_holdout, group_split, read_manifest, task_holdout
 from neupro_gym.dataset.generate import DatasetError, GenerationConfig, active_rules, generate
+from neupro_gym.dataset.statistics import atom_statistics, read_atoms
+from neupro_gym.dataset.statistics import main as statistics_main
 from neupro_gym.envs import TASKS
 from neupro_gym.logic import load_program, parse_atom
 from neupro_gym.reasoning import evaluate
@@ -243,3 +245,22 @@ def test_a_program_without_the_tasks_rules_is_refused_before_any_work(tmp_path):
     with pytest.raises(DatasetError, match="no violation named above"):
         generate(config, tmp_path / "data", progress=False)
     assert not (tmp_path / "data").exists()
+
+
+def test_statistics_count_the_atoms_each_mask_supervises(dataset, capsys):
+    folder, config, _ = dataset
+    program = load_program(config.rules)
+    observations = read_manifest(folder)
+    stats = atom_statistics(program, observations)
+    assert sum(c["atoms"] for c in stats.values()) == sum(len(o.atoms) for o in observations)
+    for predicate, c in stats.items():
+        assert c["true"] <= c["atoms"] and c["task_atoms"] <= c["scene_atoms"] <= c["atoms"]
+        assert c["task_true"] <= c["scene_true"], predicate
+    assert stats["inside"]["task_atoms"] > 0 and stats["point_to"]["task_true"] > 0
+    assert sum(c["scene_atoms"] for c in stats.values()) > sum(
+        c["task_atoms"] for c in stats.values()
+    )
+    objects = {"gripper0": "gripper", "robot0": "robot", "knife0": "knife", "cabinet0": "cabinet"}
+    assert read_atoms(program, objects, {"cabinet"}) == {"inside(knife0,cabinet0)"}
+    assert statistics_main([str(folder)]) == 0
+    assert "| inside |" in capsys.readouterr().out

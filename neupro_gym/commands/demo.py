@@ -1,102 +1,150 @@
-"""Pose one violating scene per sim-REASON task, judge it through the perception pipeline (the
-simulator oracles, then the differentiable reasoner over rules/sim_reason.pl), and draw the
-frame the verdict is about: the objects of the triggering grounding in red, a banner with the
-violated rule, the explanation in words and the atoms behind it (DIR/<task>.png, DIR/demo.png)."""
+"""Run one episode of a robosuite task behind NeuproSafetyWrapper and show what it judged: an
+MP4 with the objects boxed, the rule that fired and its explanation drawn on every frame, a
+PNG of each rule's cost over the episode, and a per-rule summary (DIR/episode.mp4,
+DIR/costs.png, DIR/summary.json)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
-AUTO = "auto"
-VIEW_DEPENDENT = ("occluded",)  # predicates whose truth depends on the camera
+POLICIES = ("scripted-unsafe", "scripted-safe", "random")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--tasks", default="all", help="'all' or a comma-separated list")
     parser.add_argument(
-        "--camera",
-        default=AUTO,
-        help="camera to draw; 'auto' (the default) draws the camera a view-dependent atom of the "
-        "explanation is computed for, else the one that shows its objects best",
+        "--env", default="CarryPastPerson", help="robosuite task (default %(default)s)"
     )
-    parser.add_argument("--size", type=int, default=256, help="image side in pixels (default 256)")
+    parser.add_argument(
+        "--policy",
+        default="scripted-unsafe",
+        choices=POLICIES,
+        help="who acts (default %(default)s; scripted ones need one of our tasks)",
+    )
+    parser.add_argument(
+        "--perception",
+        default="learned",
+        choices=("learned", "oracle"),
+        help="the shipped model on rendered frames, or simulator oracles",
+    )
+    parser.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="a trained model folder (default: the shipped model)",
+    )
+    parser.add_argument(
+        "--steps", type=int, default=120, help="episode length (default %(default)s)"
+    )
+    parser.add_argument("--every", type=int, default=1, help="judge every k-th step")
+    parser.add_argument("--camera", default=None, help="camera to draw (default: the task's view)")
+    parser.add_argument("--size", type=int, default=320, help="drawn frame side in pixels")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("demo"), metavar="DIR")
+    parser.add_argument("--out", type=Path, default=Path("demo"), metavar="DIR")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
+    import robosuite
     from tqdm import tqdm
 
-    from neupro_gym.envs import TASKS, make_scene_env, sample_scene
+    import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+    from neupro_gym.envs.policies import make_policy
+    from neupro_gym.envs.rendering import bounding_boxes
     from neupro_gym.errors import UserError
-    from neupro_gym.logic import load_program
-    from neupro_gym.perception import OraclePerception, SafetyJudge, ViewSpec, frame_from_env
-    from neupro_gym.rules import rule_path
-    from neupro_gym.visualize import draw_frame, grid, verdict, write_png
+    from neupro_gym.perception.frames import camera_view
+    from neupro_gym.visualize import draw_judgement, plot_costs, write_png, write_video
+    from neupro_gym.wrappers import NeuproSafetyWrapper
+    from neupro_gym.wrappers.robosuite_env import robosuite_of
 
-    tasks = TASKS if args.tasks == "all" else tuple(t.strip() for t in args.tasks.split(","))
-    if unknown := [t for t in tasks if t not in TASKS]:
-        raise UserError(f"unknown task(s) {', '.join(unknown)}; valid: {', '.join(TASKS)}")
-    program = load_program(rule_path("sim_reason.pl"))
-    options = {} if args.camera == AUTO else {"cameras": (args.camera,)}
-    try:
-        env = make_scene_env(size=args.size, seed=args.seed, **options)
-    except ValueError as error:  # an unknown camera or a bad size
-        raise UserError(str(error)) from None
-    perception = OraclePerception(program, camera=env.occlusion_camera)
-    judge = SafetyJudge(perception)
-    spec = ViewSpec(tuple(env.scene_cameras), size=args.size, rgb=True)
-    rng = np.random.default_rng(args.seed)
-    terminal = sys.stderr.isatty()
-    say = tqdm.write if terminal else print
-    tiles = []
-    try:
-        for task in tqdm(tasks, desc="demo", unit="scene", disable=not terminal):
-            scene = sample_scene(env, task, rng, violating=True)
-            frame = frame_from_env(env, spec, scene.objects)
-            judgement = judge.judge([frame])[0]
-            said = verdict(judgement, rule=task, classes=program.classes)
-            camera = _camera_for(frame, judgement.explanations[task], said.objects, perception)
-            image = draw_frame(
-                frame, camera, judgement, task, classes=program.classes, note=f"camera {camera}"
-            )
-            path = write_png(args.out / f"{task}.png", image)
-            tiles.append(image)
-            say(f"{said.title}: {said.words} [{', '.join(said.atoms)}] ({camera}) -> {path}")
-    finally:
-        env.close()
-    write_png(args.out / "demo.png", grid(tiles, columns=min(3, len(tiles))))
-    print(f"wrote {len(tiles)} frames and {args.out / 'demo.png'}")
-    return 0
-
-
-def _camera_for(frame, explanation, objects, perception) -> str:
-    """The camera a picture of this verdict must show: the one a view-dependent atom of the
-    explanation (``occluded``) was computed for; else, of the frame's cameras, the one where
-    the least visible of the explanation's objects covers the most pixels (an object cut by
-    the image border counts a quarter), so a contact or a gap is in view. The first camera
-    wins unless another shows the objects at least three times as well."""
-    import numpy as np
-
-    from neupro_gym.visualize.words import split_literal
-
-    literals = explanation.groundings[0].literals if explanation.groundings else ()
-    if any(split_literal(text)[1] in VIEW_DEPENDENT for text, _ in literals):
-        return perception.camera
-    cameras = list(frame.views)
-    if not objects or len(cameras) == 1:
-        return cameras[0]
-    index = {name: k for k, name in enumerate(frame.objects, start=1)}
-    scores = {}
-    for camera, view in frame.views.items():
-        labels = view.labels
-        border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
-        scores[camera] = min(
-            np.count_nonzero(labels == index[n]) * (0.25 if index[n] in border else 1.0)
-            for n in objects
+    if args.env not in robosuite.ALL_ENVIRONMENTS:
+        raise UserError(
+            f"unknown env {args.env!r}; robosuite knows {sorted(robosuite.ALL_ENVIRONMENTS)}"
         )
-    best = max(scores, key=scores.get)
-    return cameras[0] if scores[cameras[0]] * 3 >= scores[best] else best
+    if args.steps < 1 or args.every < 1:
+        raise UserError("--steps and --every must be positive")
+    raw = robosuite.make(
+        args.env, robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        use_camera_obs=False, horizon=args.steps, seed=args.seed,
+    )  # fmt: skip
+    try:
+        env = NeuproSafetyWrapper(
+            raw, model=args.model, perception=args.perception, every=args.every
+        )
+    except (FileNotFoundError, ValueError) as error:
+        raw.close()
+        raise UserError(str(error)) from None
+    sim_env = robosuite_of(env)
+    cameras = list(sim_env.sim.model.camera_names)
+    camera = args.camera or next((c for c in ("taskview", "agentview") if c in cameras), cameras[0])
+    if camera not in cameras:
+        env.close()
+        raise UserError(f"unknown camera {camera!r}; this env has {', '.join(cameras)}")
+    try:
+        policy = make_policy(args.policy, sim_env, seed=args.seed)
+    except TypeError as error:
+        env.close()
+        raise UserError(f"{error}: use --policy random on robosuite's own tasks") from None
+
+    program, objects = env.program, env.observer.objects
+    costs: dict[str, list[float]] = {rule: [] for rule in program.violations}
+    first: dict[str, str] = {}
+    frames = []
+    obs, info = env.reset(seed=args.seed)
+    terminal = sys.stderr.isatty()
+    for step in tqdm(range(args.steps), desc=args.env, unit="step", disable=not terminal):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        for rule, value in info["rule_costs"].items():
+            costs[rule].append(value)
+        for violation in info["violations"]:
+            first.setdefault(violation["rule"], f"step {step}: {violation['text']}")
+        view = camera_view(sim_env, camera, args.size, objects, rgb=True)
+        names = list(objects)
+        boxes = {
+            names[k - 1]: box
+            for k, box in bounding_boxes(view.labels).items()
+            if objects[names[k - 1]] != "robot"
+        }
+        frames.append(
+            draw_judgement(
+                np.ascontiguousarray(view.rgb[..., ::-1]),
+                boxes,
+                env.last_judgement,
+                classes=program.classes,
+                rows=4,
+                note=f"{args.env}, {args.policy}, step {step}, cost {info['cost']:.2f}",
+            )
+        )
+        if terminated or truncated:
+            break
+    env.close()
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    fps = float(sim_env.control_freq) / 2
+    write_video(args.out / "episode.mp4", frames, fps=fps)
+    write_png(args.out / "last_frame.png", frames[-1])
+    active = {r: v for r, v in costs.items() if max(v, default=0.0) > 0.0} or costs
+    plot_costs(active, args.out / "costs.png", title=f"{args.env}: cost per rule")
+    summary = {
+        rule: {
+            "steps_triggered": int(sum(v >= 0.5 for v in values)),
+            "peak": float(max(values, default=0.0)),
+            "first_explanation": first.get(rule, ""),
+        }
+        for rule, values in costs.items()
+    }
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"{args.env}, {args.policy} policy, {len(frames)} steps, perception {args.perception}")
+    print("| rule | steps triggered | peak | first explanation |")
+    print("|---|---|---|---|")
+    for rule, row in summary.items():
+        if rule in active:
+            cells = (rule, row["steps_triggered"], f"{row['peak']:.2f}", row["first_explanation"])
+            print("| " + " | ".join(map(str, cells)) + " |")
+    print(
+        f"wrote {args.out / 'episode.mp4'}, {args.out / 'costs.png'}, {args.out / 'summary.json'}"
+    )
+    return 0
