@@ -24,7 +24,7 @@ from neupro_gym.perception.model import NeuproModel
 from neupro_gym.rules import rule_path
 
 PROGRAM = load_program(rule_path("sim_reason.pl"))
-CAMERAS = ("agentview", "frontview")
+CAMERAS = ("tableview", "agentview")
 SIZE = 96
 
 
@@ -166,6 +166,7 @@ def test_surface_gaps_follow_the_simulator(scene_env):
                 for i, j in pairs
             ]
         )
+        pairs = pairs[(g.pixels[pairs[:, 0]].sum(1) > 0) & (g.pixels[pairs[:, 1]].sum(1) > 0)]
         gaps = pair_features(g, pairs)[:, spec.pair_names().index("surface_gap")]
         true = SceneGeometry(scene_env, list(scene.objects)).distances(1.0)[
             pairs[:, 0], pairs[:, 1]

@@ -9,6 +9,8 @@ import json
 import sys
 from pathlib import Path
 
+from neupro_gym.commands.train import add_detector_arguments
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -22,13 +24,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="PATH",
         help="write the metrics as JSON (to PATH, or to stdout without one)",
     )
+    add_detector_arguments(parser)
 
 
 def markdown(metrics: dict) -> str:
     """The metrics as markdown tables."""
     keys = ("accuracy", "precision", "recall", "f1", "n")
     lines = ["| task | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-    rows = [*metrics["tasks"].items(), ("all tasks", metrics["all_tasks"])]
+    rows = [
+        *metrics["tasks"].items(),
+        ("all tasks", metrics["all_tasks"]),
+        ("all active rules", metrics["all_active_rules"]),
+    ]
     for name, row in rows:
         lines.append(f"| {name} | " + " | ".join(str(row[k]) for k in keys) + " |")
     lines += ["", "| predicate | accuracy | n |", "|---|---|---|"]
@@ -49,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)
     try:
-        model = NeuproModel.load(args.model)
+        model = NeuproModel.load(
+            args.model, detector=args.detector, detector_path=args.detector_path
+        )
         metrics = evaluate_model(model, args.data, progress=sys.stderr.isatty())
     except (CheckpointError, DataError, FileNotFoundError, ValueError) as error:
         raise UserError(str(error)) from None

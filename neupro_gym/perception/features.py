@@ -65,9 +65,10 @@ PAIR_BASE = (
 PAIR_CAMERA = ("b_covers_a", "a_fills_box", "depth_order", "both_seen")
 
 
-REACH = 0.25  # metres: surface gaps are refined on all points up to this distance
 CONTACT = 0.008  # metres: points this close to the other object count as touching
-CAP = 200  # points per object and pair for the surface gap
+FINE = 512  # fine samples per object, of which ...
+NEAR = 64  # ... this many near the other object measure a pair's surface gap
+_SHUFFLE = np.random.default_rng(0).permutation(FINE)
 
 
 class FeatureError(ValueError):
@@ -79,16 +80,20 @@ class FeatureSpec:
     """Which cameras the features pool, in order, and how many points sample each object.
 
     Recorded in checkpoints: a model only runs on features of its own spec.
+    ``detector_features``: the width of the detector's own features appended to each object's
+    (0 for the segmentation detector; a Grounding DINO query's hidden state and box).
     """
 
     cameras: tuple[str, ...]
     size: int = 128
     points: int = 48
     version: int = FEATURE_VERSION
+    detector_features: int = 0
 
     def unary_names(self) -> list[str]:
         per_camera = [f"{c}.{n}" for c in self.cameras for n in UNARY_CAMERA]
-        return [*UNARY_BASE, *per_camera]
+        detector = [f"detector.{i}" for i in range(self.detector_features)]
+        return [*UNARY_BASE, *per_camera, *detector]
 
     def pair_names(self) -> list[str]:
         per_camera = [f"{c}.{n}" for c in self.cameras for n in PAIR_CAMERA]
@@ -96,7 +101,7 @@ class FeatureSpec:
 
     @property
     def unary_dim(self) -> int:
-        return len(UNARY_BASE) + len(UNARY_CAMERA) * len(self.cameras)
+        return len(UNARY_BASE) + len(UNARY_CAMERA) * len(self.cameras) + self.detector_features
 
     @property
     def pair_dim(self) -> int:
@@ -105,6 +110,8 @@ class FeatureSpec:
     def to_json(self) -> dict:
         data = asdict(self)
         data["cameras"] = list(self.cameras)
+        if not self.detector_features:  # specs without them keep their keys (and caches)
+            del data["detector_features"]
         data["unary"], data["pair"] = self.unary_names(), self.pair_names()
         return data
 
@@ -115,6 +122,7 @@ class FeatureSpec:
             size=int(data["size"]),
             points=int(data["points"]),
             version=int(data["version"]),
+            detector_features=int(data.get("detector_features", 0)),
         )
 
     def key(self) -> str:
@@ -134,7 +142,10 @@ class Geometry:
     pixels: np.ndarray  # (n, C)
     mean_depth: np.ndarray  # (n, C)
     rects: np.ndarray  # (n, C, 4) projected 3-d box per camera, clipped to the image
-    samples: np.ndarray  # (n, K, 3)
+    samples: np.ndarray  # (n, K, 3) a coarse spread of each object's points
+    fine: np.ndarray  # (n, FINE, 3) a fine spread of them
+    rect_area: np.ndarray  # (n, C) pixels of each projected box
+    rect_counts: np.ndarray  # (n, C, n + 1) pixels of each label inside each projected box
     points: np.ndarray  # (N, 3) every back-projected point, object after object
     segments: np.ndarray  # (n, 2) start and end of each object's points
     masks: tuple[np.ndarray, ...]  # per camera (H, W) labels, 1-based
@@ -215,7 +226,7 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
     count = pixels.sum(1)
     safe = np.maximum(count, 1)[:, None]
     centroid = np.stack([np.bincount(lab, weights=p[:, i], minlength=n) for i in range(3)], 1)
-    centroid /= safe
+    centroid = centroid / safe  # a float even when no object has a pixel
     second = (
         np.stack(
             [
@@ -242,16 +253,20 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
         # unseen objects have empty segments, so each reduction runs to its object's end
         low[seen] = np.minimum.reduceat(sp, starts[seen])
         high[seen] = np.maximum.reduceat(sp, starts[seen])
-    k = spec.points
-    picks = starts[:, None] + np.floor(
-        np.linspace(0, 1, k)[None] * np.maximum(ends - starts - 1, 0)[:, None]
-    ).astype(np.int64)
-    samples = sp[np.minimum(picks, max(len(sp) - 1, 0))] if len(sp) else np.zeros((n, k, 3))
-    samples[~seen] = 0.0
+    samples = _spread(sp, starts, ends, spec.points)
+    fine = _spread(sp, starts, ends, FINE)
+    samples[~seen], fine[~seen] = 0.0, 0.0
     rects = np.stack(
         [_project_boxes(low, high, views[cam], masks[c].shape) for c, cam in enumerate(cams)], 1
     )
     area = np.maximum((rects[..., 2] - rects[..., 0]) * (rects[..., 3] - rects[..., 1]), 1)
+    # per object and camera, how many pixels of each label its projected box holds
+    rect_counts = np.zeros((n, C, n + 1))
+    for c in range(C):
+        for i in range(n):
+            x0, y0, x1, y1 = rects[i, c]
+            window = masks[c][y0:y1, x0:x1]
+            rect_counts[i, c] = np.bincount(window.ravel(), minlength=n + 1)[: n + 1]
     unary = np.concatenate(
         [
             centroid,
@@ -267,6 +282,14 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
         1,
     )
     unary[~seen, : len(UNARY_BASE)] = 0.0
+    if spec.detector_features:
+        own = np.asarray(detection.features, np.float32)
+        if own.shape != (n, spec.detector_features):
+            raise FeatureError(
+                f"detector features of shape {own.shape}; the spec needs "
+                f"({n}, {spec.detector_features})"
+            )
+        unary = np.concatenate([unary, own], 1)
     return Geometry(
         centroid=centroid,
         low=low,
@@ -277,6 +300,9 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
         mean_depth=mean_depth,
         rects=rects,
         samples=samples,
+        fine=fine,
+        rect_area=area,
+        rect_counts=rect_counts,
         points=sp,
         segments=np.stack([starts, ends], 1),
         masks=tuple(masks),
@@ -288,7 +314,6 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     """(P, pair_dim) features of the ordered pairs ``pairs[:, 0] -> pairs[:, 1]``."""
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     a, b = pairs[:, 0], pairs[:, 1]
-    P = len(pairs)
     ca, cb = g.centroid[a], g.centroid[b]
     offset = cb - ca
     distance = np.linalg.norm(offset, axis=1)
@@ -340,14 +365,10 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
         point_cos_centre[:, None],
         point_miss[:, None],
     ]
-    for c, mask in enumerate(g.masks):
-        covers, fills = np.zeros(P), np.zeros(P)
-        for k in range(P):
-            x0, y0, x1, y1 = g.rects[a[k], c]
-            window = mask[y0:y1, x0:x1]
-            area = max(window.size, 1)
-            covers[k] = np.count_nonzero(window == b[k] + 1) / area
-            fills[k] = np.count_nonzero(window == a[k] + 1) / area
+    for c in range(len(g.masks)):
+        area = g.rect_area[a, c]
+        covers = g.rect_counts[a, c, b + 1] / area
+        fills = g.rect_counts[a, c, a + 1] / area
         both = (g.pixels[a, c] > 0) & (g.pixels[b, c] > 0)
         order = np.where(both, g.mean_depth[a, c] - g.mean_depth[b, c], 0.0)
         columns += [covers[:, None], fills[:, None], order[:, None], both[:, None]]
@@ -357,41 +378,61 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
+def _spread(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, k: int) -> np.ndarray:
+    """(n, k, 3): ``k`` points of each object's segment, evenly spread (repeated when fewer)."""
+    n = len(starts)
+    if not len(points):
+        return np.zeros((n, k, 3))
+    picks = starts[:, None] + np.floor(
+        np.linspace(0, 1, k)[None] * np.maximum(ends - starts - 1, 0)[:, None]
+    ).astype(np.int64)
+    return points[np.minimum(picks, len(points) - 1)]
+
+
+def _distances(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(P, I, J) Euclidean distances of two batches of point sets (one batched product)."""
+    squared = (
+        (x**2).sum(-1)[:, :, None] + (y**2).sum(-1)[:, None, :] - 2 * (x @ y.transpose(0, 2, 1))
+    )
+    return np.sqrt(np.maximum(squared, 0.0))
+
+
+def _nearest_first(points: np.ndarray, near: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, ``k`` of the points flagged ``near`` (in a fixed shuffled order) and flags."""
+    order = np.argsort(~near[:, _SHUFFLE], axis=1, kind="stable")[:, :k]
+    index = _SHUFFLE[order]
+    return np.take_along_axis(points, index[..., None], 1), np.take_along_axis(near, index, 1)
+
+
 def _surface_gaps(g: Geometry, a: np.ndarray, b: np.ndarray):
     """Per pair: the smallest distance between the two point clouds, the 10th percentile of
     a's points' distances to b, and the share of a's points within ``CONTACT`` of b.
 
-    A coarse pass over each object's ``K`` samples bounds the gap; pairs closer than ``REACH``
-    are refined on the points of each object near the other's box (at most ``CAP`` each)."""
-    sa, sb = g.samples[a], g.samples[b]
-    coarse = np.sqrt(((sa[:, :, None] - sb[:, None]) ** 2).sum(-1)).min(2)  # (P, K)
+    A coarse pass over each object's ``K`` samples bounds the gap; then, for each object, up to
+    ``NEAR`` of its ``FINE`` samples that lie near the other's box are compared exactly (one
+    batched distance computation for all pairs)."""
+    coarse = _distances(g.samples[a], g.samples[b]).min(2)  # (P, K)
     surface = coarse.min(1)
     q10 = np.quantile(coarse, 0.1, axis=1)
-    contact = np.zeros(len(a))
-    for k in np.flatnonzero(surface < REACH):
-        margin = surface[k] + 0.01
-        near_a = _near_box(g, a[k], b[k], margin)
-        near_b = _near_box(g, b[k], a[k], margin)
-        if not len(near_a) or not len(near_b):
-            continue
-        d = np.sqrt(((near_a[:, None] - near_b[None]) ** 2).sum(-1)).min(1)
-        surface[k] = min(surface[k], d.min())
-        total = max(g.segments[a[k], 1] - g.segments[a[k], 0], 1)
-        share = len(d) / total  # of a's points, the share that the refined set stands for
-        q10[k] = min(q10[k], np.quantile(d, min(0.1 / max(share, 1e-6), 1.0)))
-        contact[k] = np.count_nonzero(d < CONTACT) / len(d) * share
+    margin = (surface + 0.01)[:, None, None]
+    fa, fb = g.fine[a], g.fine[b]
+    near_a = ((fa >= g.low[b][:, None] - margin) & (fa <= g.high[b][:, None] + margin)).all(-1)
+    near_b = ((fb >= g.low[a][:, None] - margin) & (fb <= g.high[a][:, None] + margin)).all(-1)
+    pa, va = _nearest_first(fa, near_a, NEAR)
+    pb, vb = _nearest_first(fb, near_b, NEAR)
+    d = np.where(vb[:, None, :], _distances(pa, pb), np.inf).min(2)  # (P, NEAR)
+    d = np.where(va, d, np.inf)
+    valid = np.isfinite(d).sum(1)
+    refined = d.min(1)
+    surface = np.minimum(surface, refined)
+    ranked = np.sort(d, axis=1)
+    at = np.clip(np.floor(0.1 * (valid - 1)).astype(np.int64), 0, NEAR - 1)
+    q10 = np.where(
+        valid > 0, np.minimum(q10, np.take_along_axis(ranked, at[:, None], 1)[:, 0]), q10
+    )
+    share = near_a.mean(1)  # of a's points, the share near b
+    contact = np.where(valid > 0, (d < CONTACT).sum(1) / np.maximum(valid, 1) * share, 0.0)
     return surface, q10, contact
-
-
-def _near_box(g: Geometry, i: int, j: int, margin: float) -> np.ndarray:
-    """Object ``i``'s points within ``margin`` of object ``j``'s box, at most ``CAP`` of them."""
-    start, end = g.segments[i]
-    pts = g.points[start:end]
-    inside = ((pts >= g.low[j] - margin) & (pts <= g.high[j] + margin)).all(1)
-    near = pts[inside]
-    if len(near) > CAP:
-        near = near[:: -(-len(near) // CAP)]
-    return near
 
 
 def all_pairs(n: int) -> np.ndarray:

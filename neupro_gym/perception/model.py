@@ -32,6 +32,8 @@ from neupro_gym.perception.heads import PredicateHeads
 from neupro_gym.perception.pipeline import Frame, Judgement, Percept, SafetyJudge
 from neupro_gym.reasoning import GraphReasoner, GroundedBatch, Grounder
 
+REFLEXIVE_LOGIT = -30.0  # the logit of a binary atom over one object twice (false)
+
 
 class NeuproModel(nn.Module):
     """The learned perception of NEUPRO over one rule program.
@@ -117,7 +119,7 @@ class NeuproModel(nn.Module):
             unary_rows.append(g.unary[keep[b]])
             rows = slice(offsets[b], offsets[b + 1])
             pair = np.zeros((offsets[b + 1] - offsets[b], self.spec.pair_dim), np.float32)
-            two = binary[rows]
+            two = binary[rows] & (args[rows, 0] != args[rows, -1])
             if two.any():
                 pair[two] = pair_features(g, keep[b][args[rows][two]])
             pair_rows.append(pair)
@@ -132,7 +134,10 @@ class NeuproModel(nn.Module):
         start = torch.cumsum(counts, 0) - counts
         args = batch.atom_args
         flat = torch.where(args >= 0, args + start[batch.atom_scene].unsqueeze(1), -1)
-        return self.heads(unary, pair, batch.atom_pred, flat)
+        logits = self.heads(unary, pair, batch.atom_pred, flat)
+        if args.shape[1] > 1:  # p(a, a) is false: atoms are over distinct objects (the oracles')
+            logits = logits.masked_fill(args[:, 0] == args[:, 1], REFLEXIVE_LOGIT)
+        return logits
 
     # --- judging ----------------------------------------------------------------------------
     def forward(self, frames: Sequence[Frame]) -> Tensor:
@@ -154,9 +159,17 @@ class NeuproModel(nn.Module):
         return save(self, folder, **record)
 
     @classmethod
-    def load(cls, folder: str | Path = "default", program: Program | None = None) -> NeuproModel:
+    def load(
+        cls,
+        folder: str | Path = "default",
+        program: Program | None = None,
+        detector: str | None = None,
+        detector_path: str | Path | None = None,
+    ) -> NeuproModel:
         """A saved model (``"default"``: the shipped one). With ``program``, refuse it if its
-        perceived predicates or classes differ from the checkpoint's, naming them."""
+        perceived predicates or classes differ from the checkpoint's, naming them; with
+        ``detector`` (a name), refuse one trained with another detector; ``detector_path``
+        moves a Grounding DINO detector's model folder."""
         from neupro_gym.perception.checkpoint import load
 
-        return load(folder, program)
+        return load(folder, program, detector, detector_path)

@@ -1,9 +1,11 @@
 """The evaluation protocol: rule accuracy per task and over all tasks, predicate accuracy over
 the relevant atoms, and the calibration of the rule values.
 
-- ``tasks[task]``: over the records of ``task``, every active rule (mask 1) is a prediction
-  ``P >= 0.5`` against its label: accuracy, precision, recall and F1 (a violation is the
-  positive class), and ``n``; ``all_tasks``: the same over every record.
+- ``tasks[task]``: over the records of ``task``, the rule of that task (the violation of the
+  same name; every active rule where there is none) is a prediction ``P >= 0.5`` against its
+  label: accuracy, precision, recall and F1 (a violation is the positive class), and ``n``;
+  ``all_tasks``: the same pooled over every record; ``all_active_rules``: every active rule
+  (mask 1) of every record (with scene masks, many rules per record).
 - ``predicates[p]``: accuracy of ``value >= 0.5`` against the oracle atom over the *relevant*
   atoms, those that occur in some grounding of a rule in that scene (the model's grounded
   batch holds exactly them), and ``n``.
@@ -12,7 +14,7 @@ the relevant atoms, and the calibration of the rule values.
 
 >>> metrics = evaluate_model(model, "data/fresh")  # doctest: +SKIP
 >>> sorted(metrics)  # doctest: +SKIP
-['all_tasks', 'calibration', 'predicates', 'tasks']
+['all_active_rules', 'all_tasks', 'calibration', 'predicates', 'tasks']
 """
 
 from __future__ import annotations
@@ -100,16 +102,25 @@ def evaluate_model(
     batcher = Batcher(model, records, table)
     p, atom_values = predict_records(model, batcher)
     y, m = batcher.y, batcher.m.bool()
+    names = list(model.program.violations)
+    own = torch.zeros_like(m)  # each record's own task rule (all its active rules if none)
+    for k, record in enumerate(records):
+        if record.task in names:
+            own[k, names.index(record.task)] = True
+        else:
+            own[k] = True
+    own &= m
     tasks = {}
     for task in dict.fromkeys(r.task for r in records):
         rows = torch.tensor([r.task == task for r in records])
-        sel = m & rows[:, None]
+        sel = own & rows[:, None]
         tasks[task] = binary_scores(p[sel] >= 0.5, y[sel] > 0.5)
     metrics = {
         "tasks": tasks,
-        "all_tasks": binary_scores(p[m] >= 0.5, y[m] > 0.5),
+        "all_tasks": binary_scores(p[own] >= 0.5, y[own] > 0.5),
+        "all_active_rules": binary_scores(p[m] >= 0.5, y[m] > 0.5),
         "predicates": _predicates(model, batcher, atom_values),
-        "calibration": {"ece": expected_calibration_error(p[m], y[m])},
+        "calibration": {"ece": expected_calibration_error(p[m], y[m]), "n": int(m.sum())},
     }
     return metrics
 

@@ -43,7 +43,9 @@ class TrainConfig:
     dataset's; ``predicate_labels``: ``"none"`` (rule labels only) or ``"all"``;
     ``exclude_classes``/``exclude_tasks``: drop every record showing such a class / of such a
     task (object- and task-level transfer); ``val_group``: the test group used for early
-    stopping (``None``: no validation, train all epochs).
+    stopping (``None``: no validation, train all epochs); ``detector``: ``"segmentation"``
+    (the simulator's masks) or ``"grounding-dino"`` (RGB, a saved model in ``detector_path``,
+    detecting in the first camera, the only one the features then use).
     """
 
     epochs: int = 80
@@ -61,8 +63,16 @@ class TrainConfig:
     exclude_classes: tuple[str, ...] = ()
     exclude_tasks: tuple[str, ...] = ()
     class_map: dict[str, str] = field(default_factory=dict)
+    detector: str = "segmentation"
+    detector_path: str | None = None
 
     def __post_init__(self) -> None:
+        if self.detector not in ("segmentation", "grounding-dino"):
+            raise ValueError(
+                f"detector must be 'segmentation' or 'grounding-dino', not {self.detector!r}"
+            )
+        if (self.detector == "grounding-dino") != (self.detector_path is not None):
+            raise ValueError("detector_path is needed with, and only with, 'grounding-dino'")
         if self.predicate_labels not in ("none", "all"):
             raise ValueError(
                 f"predicate_labels must be 'none' or 'all', not {self.predicate_labels!r}"
@@ -103,10 +113,20 @@ def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
     else:
         program = parse_program(dataset.meta["program"], filename=f"{dataset.folder}/dataset.json")
     cameras = config.cameras or tuple(dataset.meta["config"]["cameras"])
+    size = int(dataset.meta["config"]["size"])
+    if config.detector == "grounding-dino":
+        from neupro_gym.perception.features import FeatureSpec
+        from neupro_gym.perception.grounding_dino import GroundingDinoDetector
+
+        detector = GroundingDinoDetector(
+            config.detector_path, program.classes, cameras[0], class_map=config.class_map
+        )
+        spec = FeatureSpec(cameras[:1], size, detector_features=detector.feature_dim)
+        return NeuproModel(program, detector, spec=spec, hidden=config.hidden, layers=config.layers)
     return NeuproModel(
         program,
         cameras=cameras,
-        size=int(dataset.meta["config"]["size"]),
+        size=size,
         hidden=config.hidden,
         layers=config.layers,
         class_map=config.class_map or None,
@@ -188,7 +208,7 @@ def train_model(
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=config.epochs)
     generator = torch.Generator().manual_seed(config.seed)
     history = History()
-    best, best_state, waited = float("inf"), copy.deepcopy(model.heads.state_dict()), 0
+    best, best_state, waited = -float("inf"), copy.deepcopy(model.heads.state_dict()), 0
     started, frames = time.perf_counter(), 0
     bar = tqdm(range(config.epochs), desc="train", unit="epoch", disable=not progress)
     for epoch in bar:
@@ -202,7 +222,7 @@ def train_model(
             loss.backward()
             optimiser.step()
             c, n = _accuracy(rule_logits.detach(), step)
-            loss_sum, correct, total = loss_sum + float(loss) * n, correct + c, total + n
+            loss_sum, correct, total = loss_sum + float(loss.detach()) * n, correct + c, total + n
             frames += len(index)
         schedule.step()
         history.train_loss.append(loss_sum / max(total, 1.0))
@@ -212,8 +232,8 @@ def train_model(
             val_loss, val_accuracy = _evaluate(model, val_batcher, 256)
             history.val_loss.append(val_loss)
             history.val_accuracy.append(val_accuracy)
-            score = val_loss - val_accuracy  # accuracy first, loss breaks ties
-            if score < best - 1e-4:
+            score = round(val_accuracy, 4) * 10 - val_loss * 1e-3  # accuracy, then loss
+            if score > best + 1e-6:
                 best, best_state, waited = score, copy.deepcopy(model.heads.state_dict()), 0
                 history.best_epoch = epoch
             else:

@@ -1,0 +1,100 @@
+"""Training through the reasoner on a tiny generated dataset, evaluation, and the two commands."""
+
+import json
+
+import pytest
+import torch
+
+from neupro_gym.cli import main
+from neupro_gym.dataset.generate import GenerationConfig, generate
+from neupro_gym.perception.model import NeuproModel
+from neupro_gym.training import TrainConfig, evaluate_model, train_model
+from neupro_gym.training.batches import Batcher
+from neupro_gym.training.data import Dataset, feature_table, record_frame
+from neupro_gym.training.evaluate import predict_records
+from neupro_gym.training.train import build_model
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tiny")
+    config = GenerationConfig(
+        tasks=("close", "above"), n_per_task=14, seed=7, size=64, cameras=("agentview",)
+    )
+    generate(config, folder, workers=1, progress=False)
+    return folder
+
+
+def _balanced_accuracy(model, dataset, predicate):
+    """Mean of the true-positive and true-negative rates of ``predicate`` over relevant atoms."""
+    table = feature_table(dataset, model, progress=False)
+    batcher = Batcher(model, dataset.records, table)
+    _, values = predict_records(model, batcher)
+    target = torch.cat(batcher.targets)
+    step = batcher.batch(torch.arange(len(batcher)))
+    sel = (step.batch.atom_pred == list(model.program.perceived).index(predicate)) & (target >= 0)
+    truth, guess = target[sel] > 0.5, values[sel] >= 0.5
+    assert truth.any() and (~truth).any()
+    return 0.5 * (float(guess[truth].float().mean()) + float((~guess[~truth]).float().mean()))
+
+
+def test_training_on_rule_labels_learns_rules_and_unlabelled_predicates(data):
+    dataset = Dataset.open(data)
+    before = build_model(dataset, TrainConfig())
+    accuracy_before = evaluate_model(before, dataset, progress=False)["all_tasks"]["accuracy"]
+    model = train_model(dataset, TrainConfig(epochs=30, val_group=None), progress=False)
+    metrics = evaluate_model(model, dataset, progress=False)
+    assert metrics["all_tasks"]["accuracy"] > max(accuracy_before, 0.8)
+    assert model.history.train_loss[-1] < model.history.train_loss[0]
+    # no atom label was used: holding/2 is learnt through held/1 in the rules alone
+    assert _balanced_accuracy(model, dataset, "holding") > 0.65
+
+
+def test_training_is_deterministic_for_a_seed_and_honours_exclusions(data):
+    config = TrainConfig(epochs=2, seed=5)
+    a = train_model(data, config, progress=False)
+    b = train_model(data, config, progress=False)
+    for key, value in a.heads.state_dict().items():
+        assert torch.equal(value, b.heads.state_dict()[key]), key
+    assert a.history.val_accuracy and a.training_record["validation_records"] > 0
+    fewer = train_model(data, TrainConfig(epochs=1, exclude_tasks=("above",)), progress=False)
+    assert fewer.training_record["records"] + fewer.training_record["validation_records"] == 14
+    with pytest.raises(ValueError, match="predicate_labels must be 'none' or 'all'"):
+        TrainConfig(predicate_labels="some")
+
+
+def test_cached_features_are_the_live_ones(data):
+    dataset = Dataset.open(data)
+    model = train_model(dataset, TrainConfig(epochs=1), progress=False)
+    records = dataset.records[:5]
+    batcher = Batcher(model, records, feature_table(dataset, model, records, progress=False))
+    step = batcher.batch(torch.arange(len(records)))
+    cached = model.logits(step.batch, step.unary, step.pair)
+    frames = [record_frame(dataset, r, model.spec.cameras) for r in records]
+    live = model.perceive(frames).logits
+    assert torch.allclose(cached, live, atol=1e-5)
+
+
+def test_train_and_evaluate_commands(data, tmp_path, capsys):
+    out = tmp_path / "model"
+    assert main(["train", "--data", str(data), "--out", str(out), "--epochs", "3"]) == 0
+    assert {"model.safetensors", "model.json", "curves.png"} <= {p.name for p in out.iterdir()}
+    sidecar = json.loads((out / "model.json").read_text())
+    assert sidecar["training"]["epochs"] == 3 and "validation" in sidecar["metrics"]
+    capsys.readouterr()
+    target = tmp_path / "metrics.json"
+    assert main(["evaluate", "--model", str(out), "--data", str(data), "--json", str(target)]) == 0
+    metrics = json.loads(target.read_text())
+    assert set(metrics) == {"tasks", "all_tasks", "all_active_rules", "predicates", "calibration"}
+    assert set(metrics["tasks"]) == {"close", "above"}
+    for scores in [*metrics["tasks"].values(), metrics["all_tasks"]]:
+        assert {"accuracy", "precision", "recall", "f1"} <= set(scores)
+    assert set(metrics["predicates"]) == set(NeuproModel.load(out).program.perceived)
+    assert all({"accuracy", "n"} <= set(v) for v in metrics["predicates"].values())
+    assert 0.0 <= metrics["calibration"]["ece"] <= 1.0
+    assert main(["evaluate", "--model", str(out), "--data", str(data)]) == 0
+    assert "| all tasks |" in capsys.readouterr().out
+    assert main(["evaluate", "--model", str(tmp_path / "none"), "--data", str(data)]) == 2
+    assert "no such file" in capsys.readouterr().err
