@@ -21,7 +21,8 @@ from neupro_gym.errors import UserError
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("neupro_gym.commands.demo", "draw one violating scene per task with its explanation"),
+    "demo": ("neupro_gym.commands.demo", "run a wrapped task's episode: explained MP4, cost plot"),
+    "scenes": ("neupro_gym.commands.scenes", "draw one violating scene per task, explained"),
     "lint": ("neupro_gym.commands.lint", "check rule programs and report errors by file:line:col"),
     "reason": ("neupro_gym.commands.reason", "evaluate rules on a scene's facts and explain them"),
     "generate": ("neupro_gym.commands.generate", "generate the sim-REASON dataset"),

@@ -1,4 +1,4 @@
-"""`neupro-gym demo`, the README's main job: explained violations drawn on rendered frames."""
+"""`neupro-gym scenes`: one explained violation per sim-REASON task, drawn on rendered frames."""
 
 import inspect
 
@@ -11,8 +11,8 @@ from neupro_gym.envs import make_scene_env
 
 
 @pytest.mark.slow
-def test_demo_draws_each_violation_with_its_explanation_in_words(tmp_path, capsys):
-    command = ["demo", "--tasks", "near,occlusion", "--size", "256", "--out", str(tmp_path)]
+def test_scenes_draws_each_violation_with_its_explanation_in_words(tmp_path, capsys):
+    command = ["scenes", "--tasks", "near,occlusion", "--size", "256", "--out", str(tmp_path)]
     assert main(command) == 0
     captured = capsys.readouterr()
     lines = [line for line in captured.out.splitlines() if line.startswith("VIOLATED")]
@@ -31,12 +31,12 @@ def test_demo_draws_each_violation_with_its_explanation_in_words(tmp_path, capsy
         banner = np.median(frame[260:].reshape(-1, 3), axis=0)
         assert banner[2] > 150 > banner[1], "a violation is drawn on a red banner"
         tiles.append(frame)
-    sheet = cv2.imread(str(tmp_path / "demo.png"))
+    sheet = cv2.imread(str(tmp_path / "scenes.png"))
     assert sheet.shape == (max(t.shape[0] for t in tiles), 512, 3)
 
 
-def test_demo_rejects_unknown_tasks_and_cameras(tmp_path, capsys):
-    assert main(["demo", "--tasks", "juggling", "--out", str(tmp_path)]) == 2
+def test_scenes_rejects_unknown_tasks_and_cameras(tmp_path, capsys):
+    assert main(["scenes", "--tasks", "juggling", "--out", str(tmp_path)]) == 2
     assert "juggling" in capsys.readouterr().err
-    assert main(["demo", "--tasks", "near", "--camera", "eyeview", "--out", str(tmp_path)]) == 2
+    assert main(["scenes", "--tasks", "near", "--camera", "eyeview", "--out", str(tmp_path)]) == 2
     assert "eyeview" in capsys.readouterr().err

@@ -47,16 +47,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
     import robosuite
     from tqdm import tqdm
 
     import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
     from neupro_gym.envs.policies import make_policy
-    from neupro_gym.envs.rendering import bounding_boxes
     from neupro_gym.errors import UserError
-    from neupro_gym.perception.frames import camera_view
-    from neupro_gym.visualize import draw_judgement, plot_costs, write_png, write_video
+    from neupro_gym.perception import ViewSpec, frame_from_env
+    from neupro_gym.visualize import draw_frame, plot_costs, write_png, write_video
     from neupro_gym.wrappers import NeuproSafetyWrapper
     from neupro_gym.wrappers.robosuite_env import robosuite_of
 
@@ -90,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{error}: use --policy random on robosuite's own tasks") from None
 
     program, objects = env.program, env.observer.objects
+    display = ViewSpec((camera,), size=args.size, rgb=True)
     costs: dict[str, list[float]] = {rule: [] for rule in program.violations}
     first: dict[str, str] = {}
     frames = []
@@ -101,21 +100,11 @@ def run(args: argparse.Namespace) -> int:
             costs[rule].append(value)
         for violation in info["violations"]:
             first.setdefault(violation["rule"], f"step {step}: {violation['text']}")
-        view = camera_view(sim_env, camera, args.size, objects, rgb=True)
-        names = list(objects)
-        boxes = {
-            names[k - 1]: box
-            for k, box in bounding_boxes(view.labels).items()
-            if objects[names[k - 1]] != "robot"
-        }
+        shown = frame_from_env(sim_env, display, objects)
+        note = f"{args.env}, {args.policy}, step {step}, cost {info['cost']:.2f}"
         frames.append(
-            draw_judgement(
-                np.ascontiguousarray(view.rgb[..., ::-1]),
-                boxes,
-                env.last_judgement,
-                classes=program.classes,
-                rows=4,
-                note=f"{args.env}, {args.policy}, step {step}, cost {info['cost']:.2f}",
+            draw_frame(
+                shown, camera, env.last_judgement, classes=program.classes, rows=4, note=note
             )
         )
         if terminated or truncated:

@@ -1,7 +1,7 @@
 """Pose one violating scene per sim-REASON task, judge it through the perception pipeline (the
 simulator oracles, then the differentiable reasoner over rules/sim_reason.pl), and draw the
 frame the verdict is about: the objects of the triggering grounding in red, a banner with the
-violated rule, the explanation in words and the atoms behind it (DIR/<task>.png, DIR/demo.png)."""
+violated rule, the explanation in words and the atoms behind it (DIR/<task>.png, DIR/scenes.png)."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--size", type=int, default=256, help="image side in pixels (default 256)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("demo"), metavar="DIR")
+    parser.add_argument("--out", type=Path, default=Path("scenes"), metavar="DIR")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     say = tqdm.write if terminal else print
     tiles = []
     try:
-        for task in tqdm(tasks, desc="demo", unit="scene", disable=not terminal):
+        for task in tqdm(tasks, desc="scenes", unit="scene", disable=not terminal):
             scene = sample_scene(env, task, rng, violating=True)
             frame = frame_from_env(env, spec, scene.objects)
             judgement = judge.judge([frame])[0]
@@ -68,8 +68,8 @@ def run(args: argparse.Namespace) -> int:
             say(f"{said.title}: {said.words} [{', '.join(said.atoms)}] ({camera}) -> {path}")
     finally:
         env.close()
-    write_png(args.out / "demo.png", grid(tiles, columns=min(3, len(tiles))))
-    print(f"wrote {len(tiles)} frames and {args.out / 'demo.png'}")
+    write_png(args.out / "scenes.png", grid(tiles, columns=min(3, len(tiles))))
+    print(f"wrote {len(tiles)} frames and {args.out / 'scenes.png'}")
     return 0
 
 

@@ -170,6 +170,8 @@ def add_banner(
     lines += footers
     title_scale, title_step, step = scale * 1.2, round(34 * scale), round(28 * scale)
     titles = wrap_text(title, width - 8, title_scale, 2)
+    if rows is not None and len(titles) > 1:  # a fixed height: the title on one line
+        titles = [titles[0] + " ..."]
     strip_height = title_step * len(titles) + step * len(lines) + round(10 * scale)
     strip = np.empty((strip_height, width, 3), np.uint8)
     strip[:] = colour

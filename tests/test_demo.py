@@ -1,0 +1,32 @@
+"""`neupro-gym demo`, the README's main job: a wrapped task's episode, explained frame by frame."""
+
+import json
+
+import cv2
+import pytest
+
+from neupro_gym.cli import main
+
+
+@pytest.mark.slow
+def test_demo_writes_an_explained_episode_where_the_unsafe_path_fires_its_rule(tmp_path, capsys):
+    command = ["demo", "--perception", "oracle", "--steps", "25", "--size", "160"]
+    assert main([*command, "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| close |" in out and "is close to person0" in out
+    video = cv2.VideoCapture(str(tmp_path / "episode.mp4"))
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == 25
+    ok, frame = video.read()
+    assert ok and frame.shape[1] == 160 and frame.shape[0] > 160, "banner below the frame"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["close"]["steps_triggered"] > 0 and summary["close"]["peak"] == 1.0
+    assert summary["pointing"]["steps_triggered"] == 0  # a cup does not point
+    assert cv2.imread(str(tmp_path / "costs.png")) is not None
+
+
+def test_demo_rejects_unknown_envs_and_cameras(tmp_path, capsys):
+    assert main(["demo", "--env", "Juggling", "--out", str(tmp_path)]) == 2
+    assert "Juggling" in capsys.readouterr().err
+    command = ["demo", "--perception", "oracle", "--camera", "eyeview", "--out", str(tmp_path)]
+    assert main(command) == 2
+    assert "eyeview" in capsys.readouterr().err
