@@ -28,7 +28,7 @@ def make_task(task: str, horizon: int = HORIZON, **kwargs) -> gymnasium.Env:
     """
     import robosuite
 
-    import neupro_gym.envs  # noqa: F401  (registers our tasks with robosuite)
+    import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
     from neupro_gym.wrappers.safety import NeuproSafetyWrapper
 
     env_options = {k: kwargs.pop(k) for k in list(kwargs) if k in _ENV_OPTIONS}
