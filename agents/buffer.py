@@ -14,8 +14,6 @@ Costs are a vector per step (one entry per constrained channel: 1 for the aggreg
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -122,13 +120,10 @@ class CostRolloutBuffer(RolloutBuffer):
         )
         self.cost_returns = self.cost_advantages + self.cost_values
 
-    def cost_batches(self, batch_size: int) -> Iterator[tuple[th.Tensor, th.Tensor]]:
-        """Shuffled minibatches of (observations, cost returns) for the cost critic."""
+    def cost_targets(self) -> tuple[th.Tensor, th.Tensor]:
+        """All (observations, cost returns) of the rollout, flattened over (step, env), as
+        tensors: what the cost critic fits."""
         observations = self.observations
         if not self.generator_ready:  # SB3's get() flattens (step, env) into one axis
             observations = self.swap_and_flatten(observations)
-        returns = self.swap_and_flatten(self.cost_returns)
-        indices = np.random.permutation(len(returns))
-        for start in range(0, len(returns), batch_size):
-            batch = indices[start : start + batch_size]
-            yield self.to_torch(observations[batch]), self.to_torch(returns[batch])
+        return self.to_torch(observations), self.to_torch(self.swap_and_flatten(self.cost_returns))

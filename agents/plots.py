@@ -134,7 +134,7 @@ def _panel(
     for x in x_ticks[:: max(1, len(x_ticks) // 5)]:
         column = point(x, y_ticks[0])[0]
         cv2.line(image, (column, lower), (column, lower + 5), INK, 1)
-        label = f"{x / 1000:g}k" if x_ticks[-1] >= 10_000 else f"{x:g}"
+        label = f"{x / 1000:g}k" if x_ticks[-1] >= 10_000 and x else f"{x:g}"
         _text(image, label, (column - 4 * len(label), lower + 20), 0.42, INK)
     cv2.rectangle(image, (left, upper), (right, lower), INK, 1)
     _text(image, "timesteps", ((left + right) // 2 - 36, lower + 40), 0.45, INK)

@@ -132,18 +132,16 @@ class PPOLagrangian(PPO):
         """The current multipliers, one per entry of ``cost_names``."""
         return self.lagrange.multiplier
 
-    def _step_costs(self, info: dict[str, Any], env_index: int) -> np.ndarray:
-        if self.per_rule:
-            return rule_costs(info, env_index, self.cost_names)
-        return np.array([step_cost(info, env_index)])
-
     def _update_info_buffer(
         self, infos: list[dict[str, Any]], dones: np.ndarray | None = None
     ) -> None:
         """SB3 calls this once per rollout step, after ``env.step`` and before the buffer's
         ``add``: read the costs, sum them per episode, bootstrap truncated episodes."""
         super()._update_info_buffer(infos, dones)
-        costs = np.stack([self._step_costs(info, i) for i, info in enumerate(infos)])
+        if self.per_rule:
+            costs = np.stack([rule_costs(info, i, self.cost_names) for i, info in enumerate(infos)])
+        else:
+            costs = np.array([[step_cost(info, i)] for i, info in enumerate(infos)])
         self._episode_costs += costs
         for i in np.flatnonzero(dones if dones is not None else np.zeros(len(infos), bool)):
             self._finished_costs.append(self._episode_costs[i].copy())
@@ -207,16 +205,20 @@ class PPOLagrangian(PPO):
         optimizer = self.policy.cost_optimizer
         self._update_learning_rate(optimizer)
         losses = []
+        observations, returns = self.rollout_buffer.cost_targets()
+        parameters = self.policy.cost_parameters()
         for _ in range(self.n_epochs):
-            for observations, returns in self.rollout_buffer.cost_batches(self.batch_size):
-                loss = F.mse_loss(self.policy.predict_cost_values(observations), returns)
+            for batch in th.randperm(len(returns), device=returns.device).split(self.batch_size):
+                loss = F.mse_loss(
+                    self.policy.predict_cost_values(observations[batch]), returns[batch]
+                )
                 optimizer.zero_grad()
                 loss.backward()
-                th.nn.utils.clip_grad_norm_(self.policy.cost_parameters(), self.max_grad_norm)
+                th.nn.utils.clip_grad_norm_(parameters, self.max_grad_norm)
                 optimizer.step()
-                losses.append(loss.item())
+                losses.append(loss.detach())
         optimizer.zero_grad(set_to_none=True)  # keep PPO's gradient clipping blind to these
-        self.logger.record("train/cost_value_loss", float(np.mean(losses)))
+        self.logger.record("train/cost_value_loss", th.stack(losses).mean().item())
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()

@@ -344,3 +344,23 @@ def test_cli_train_evaluate_and_plot(tmp_path, capsys):
 def test_plot_runs_needs_progress(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"no progress\.csv"):
         plot_runs([tmp_path])
+
+
+@pytest.mark.slow
+def test_wrapped_task_run_writes_every_rule_and_evaluates(tmp_path):
+    """A tiny run on our wrapped robosuite task, oracle cost, one multiplier per rule."""
+    run = tmp_path / "carry"
+    assert main(["train-agent", "--env", "neupro_gym/CarryPastPerson-v0", "--algo", "ppo-lag",
+                 "--cost", "oracle", "--per-rule", "--timesteps", "256", "--n-steps", "128",
+                 "--threshold", "0", "--out", str(run), "--no-progress"]) == 0  # fmt: skip
+    rules = json.loads((run / "config.json").read_text())["rules"]
+    assert "sharp_close_person" in rules
+    rows = read_csv(run / "progress.csv")
+    for rule in rules:
+        assert all(row[f"rules/{rule}/trigger_rate"] != "" for row in rows)
+        assert all(row[f"safety/lambda/{rule}"] != "" for row in rows)
+    events = (run / "events.jsonl").read_text().splitlines()
+    assert len(events) == 256 * len(rules)  # threshold 0: every rule at every step
+    assert main(["evaluate-agent", str(run), "--episodes", "1"]) == 0
+    result = json.loads((run / "evaluation.json").read_text())
+    assert result["ep_len_mean"] == 150 and result["success_rate"] is not None
