@@ -24,6 +24,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--val-group", type=int, default=4, help="test group held out for early stopping"
     )
+    add_detector_arguments(parser)
+
+
+def add_detector_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--detector`` and ``--detector-path`` (shared with ``evaluate``)."""
+    parser.add_argument(
+        "--detector",
+        choices=("segmentation", "grounding-dino"),
+        help="object detector: segmentation (the simulator's masks, the default) or "
+        "grounding-dino (RGB and depth); evaluate refuses a model trained with another",
+    )
+    parser.add_argument(
+        "--detector-path",
+        type=Path,
+        metavar="DIR",
+        help="a saved Grounding DINO model folder (save_pretrained of model and processor)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
             exclude_classes=tuple(args.exclude_classes),
             exclude_tasks=tuple(args.exclude_tasks),
             val_group=args.val_group,
+            detector=args.detector or "segmentation",
+            detector_path=str(args.detector_path) if args.detector_path else None,
         )
         model = train_model(dataset, config)
     except (DataError, ProgramError, FileNotFoundError, ValueError) as error:

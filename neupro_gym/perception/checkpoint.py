@@ -67,6 +67,7 @@ def save(model, folder: str | Path, **record) -> Path:
         "detector": {
             "name": model.detector.name,
             "class_map": model.detector.class_map.as_dict(),
+            **(model.detector.record() if hasattr(model.detector, "record") else {}),
         },
         "heads": {"hidden": model.hidden, "layers": model.layers},
         "temperature": model.reasoner.temperature,
@@ -129,8 +130,54 @@ def check_program(meta: dict, program: Program, where: str) -> None:
         )
 
 
-def load(folder: str | Path = "default", program: Program | None = None):
-    """The :class:`~neupro_gym.perception.model.NeuproModel` saved in ``folder``."""
+def load_detector(
+    meta: dict,
+    program: Program,
+    where: str,
+    name: str | None = None,
+    path: str | Path | None = None,
+):
+    """The detector a checkpoint's sidecar records; ``name`` (when given) must be it, and
+    ``path`` moves a Grounding DINO's model folder."""
+    detector_meta = meta["detector"]
+    recorded = detector_meta.get("name")
+    if name is not None and name != recorded:
+        raise CheckpointError(
+            f"{where}: the model was trained with the {recorded!r} detector, not {name!r}; its "
+            f"heads read {recorded!r} features (train a model with --detector {name})"
+        )
+    class_map = detector_meta.get("class_map") or None
+    if recorded == "grounding-dino":
+        from neupro_gym.perception.grounding_dino import GroundingDinoDetector
+
+        try:
+            return GroundingDinoDetector.from_record(
+                detector_meta, program.classes, path, class_map
+            )
+        except (FileNotFoundError, ValueError) as error:
+            raise CheckpointError(
+                f"{where}: its Grounding DINO detector: {error} (a moved folder: pass "
+                "--detector-path DIR, or detector_path=DIR to NeuproModel.load)"
+            ) from None
+    if recorded not in DETECTORS:
+        raise CheckpointError(
+            f"{where}: detector {recorded!r} is not available here "
+            f"(known: {', '.join([*DETECTORS, 'grounding-dino'])})"
+        )
+    if path is not None:
+        raise CheckpointError(f"{where}: the {recorded!r} detector takes no detector path")
+    return DETECTORS[recorded](class_map)
+
+
+def load(
+    folder: str | Path = "default",
+    program: Program | None = None,
+    detector: str | None = None,
+    detector_path: str | Path | None = None,
+):
+    """The :class:`~neupro_gym.perception.model.NeuproModel` saved in ``folder``; ``detector``
+    (a name) refuses a checkpoint trained with another, ``detector_path`` moves its
+    Grounding DINO folder."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
@@ -143,16 +190,9 @@ def load(folder: str | Path = "default", program: Program | None = None):
         program = parse_program(meta["program"], filename=f"{root / SIDECAR}:program")
     else:
         check_program(meta, program, where)
-    detector_meta = meta["detector"]
-    if detector_meta.get("name") not in DETECTORS:
-        raise CheckpointError(
-            f"{where}: detector {detector_meta.get('name')!r} is not available here "
-            f"(known: {', '.join(DETECTORS)})"
-        )
-    detector = DETECTORS[detector_meta["name"]](detector_meta.get("class_map") or None)
     model = NeuproModel(
         program,
-        detector,
+        load_detector(meta, program, where, detector, detector_path),
         spec=FeatureSpec.from_json(meta["feature_spec"]),
         hidden=int(meta["heads"]["hidden"]),
         layers=int(meta["heads"]["layers"]),

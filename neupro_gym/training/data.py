@@ -132,9 +132,11 @@ def compute_features(
     rgb = "rgb" in model.detector.needs
     unary, pair, counts = [], [], []
     bar = tqdm(records, desc="features", unit="obs", disable=not progress, leave=False)
+    # a detector that finds its own objects (Grounding DINO) is matched to the records' objects
+    detect = getattr(model.detector, "detect_labelled", model.detector.detect)
     for record in bar:
         frame = record_frame(dataset, record, spec.cameras, rgb)
-        found = model.detector.detect([frame])[0]
+        found = detect([frame])[0]
         g = geometry(found, frame.views, spec)
         n = g.n
         square = np.zeros((n * n, spec.pair_dim), np.float32)
@@ -164,7 +166,8 @@ def feature_table(
     from safetensors.torch import load_file, save_file
 
     records = dataset.records if records is None else records
-    path = dataset.folder / CACHE_DIR / f"{model.detector.name}-{_digest(records, model.spec)}"
+    tag = getattr(model.detector, "cache_tag", model.detector.name)
+    path = dataset.folder / CACHE_DIR / f"{tag}-{_digest(records, model.spec)}"
     path = path.with_suffix(".safetensors")
     if path.is_file():
         try:
