@@ -5,7 +5,8 @@ Both functions take an env factory (a function of no arguments returning a gymna
 any env that reports ``info["cost"]`` trains; ``make_env`` builds one from a gymnasium id: for
 our tasks (``neupro_gym/CarryPastPerson-v0``, ...) ``cost`` picks the wrapper's perception
 (``"neupro"``: the learned model, ``"oracle"``: simulator oracles); any other id must report the
-cost itself, and ``"none"`` (plain PPO only) reads no cost at all.
+cost itself, and ``"none"`` (plain PPO only) reads no cost at all. robosuite's own environments
+(``Lift``, ...) are wrapped in ``NeuproSafetyWrapper`` as our tasks are.
 
 >>> import tempfile
 >>> folder = tempfile.mkdtemp()
@@ -87,14 +88,27 @@ class RunConfig:
 
 
 def make_env(env_id: str, cost: str = "oracle", **env_kwargs: Any) -> gym.Env:
-    """``gymnasium.make(env_id)``, choosing the wrapper's perception for our tasks."""
+    """``gymnasium.make(env_id)``, choosing the wrapper's perception for our tasks; a robosuite
+    environment name (``Lift``, ``Stack``, ...) is built and wrapped as our tasks are."""
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as error:
-        raise ValueError(f"unknown env {env_id!r}: {error}") from None
+        return _robosuite_env(env_id, cost, str(error), env_kwargs)
     if cost in PERCEPTION and spec.entry_point == TASK_ENTRY_POINT:
         env_kwargs.setdefault("perception", PERCEPTION[cost])
     return gym.make(env_id, **env_kwargs)
+
+
+def _robosuite_env(name: str, cost: str, why: str, env_kwargs: dict[str, Any]) -> gym.Env:
+    import robosuite
+
+    import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+    from neupro_gym.registration import HORIZON, make_task
+
+    if name not in robosuite.ALL_ENVIRONMENTS:
+        raise ValueError(f"unknown env {name!r}: not a gymnasium id ({why}) nor a robosuite env")
+    env_kwargs.setdefault("perception", PERCEPTION.get(cost, "oracle"))
+    return gym.wrappers.TimeLimit(make_task(name, **env_kwargs), HORIZON)
 
 
 def _factory(config: RunConfig, cost: str) -> EnvFactory:
