@@ -66,22 +66,24 @@ def read_csv(path) -> list[dict[str, str]]:
         return list(csv.DictReader(file))
 
 
+MODULES = [
+    "lagrange",
+    "costs",
+    "buffer",
+    "policy",
+    "toy_env",
+    "ppo_lagrangian",
+    "callbacks",
+    "runs",
+    "plots",
+]
+
+
 @pytest.mark.parametrize(
-    "name",
-    [
-        "lagrange",
-        "costs",
-        "buffer",
-        "policy",
-        "toy_env",
-        "ppo_lagrangian",
-        "callbacks",
-        "runs",
-        "plots",
-    ],
+    "name", ["neupro_gym.agents"] + [f"neupro_gym.agents.{m}" for m in MODULES]
 )
 def test_docstring_examples(name):
-    result = doctest.testmod(importlib.import_module(f"neupro_gym.agents.{name}"))
+    result = doctest.testmod(importlib.import_module(name))
     assert result.failed == 0 and result.attempted > 0
 
 
