@@ -77,7 +77,7 @@ def main() -> None:
     args = parser.parse_args()
 
     rows = []
-    for cameras in (("agentview",), ("agentview", "frontview")):
+    for cameras in (("tableview",), ("tableview", "agentview")):
         generation, rendering = overhead(cameras, args.size, args.n)
         rates = {k: throughput(cameras, args.size, args.n, k) for k in (1, 2)}
         rows.append(

@@ -7,7 +7,7 @@ tools (knife, scissors) point along local ``+x`` from the grasp point to the ``t
 
 >>> knife = make_object("knife", "knife0")
 >>> knife.category, knife.name, knife.grasp_width
-('knife', 'knife0', 0.022)
+('knife', 'knife0', 0.026)
 """
 
 from __future__ import annotations
@@ -176,45 +176,47 @@ def _laptop() -> dict:
 
 
 def _knife() -> dict:
+    """A chef's knife, 22 cm: handle, a 4 cm wide blade, a point at local +x."""
     parts = [
-        Part("handle", "box", (0.045, 0.011, 0.009), (0.0, 0.0, 0.0), (0.20, 0.12, 0.06, 1.0)),
-        Part("blade", "box", (0.060, 0.013, 0.0015), (0.105, 0.0, 0.0), STEEL),
+        Part("handle", "box", (0.05, 0.013, 0.01), (0.0, 0.0, 0.0), (0.20, 0.12, 0.06, 1.0)),
+        Part("blade", "box", (0.075, 0.019, 0.0015), (0.125, 0.0, 0.0), STEEL),
         Part(
             "point",
             "box",
-            (0.009, 0.009, 0.0015),
-            (0.165, -0.004, 0.0),
+            (0.0134, 0.0134, 0.0015),
+            (0.2, 0.0, 0.0),
             STEEL,
             (0.9238795, 0.0, 0.0, 0.3826834),
         ),
     ]
-    return {"category": "knife", "parts": parts, "grasp_width": 0.022, "tip": (0.172, 0.0, 0.0)}
+    return {"category": "knife", "parts": parts, "grasp_width": 0.026, "tip": (0.219, 0.0, 0.0)}
 
 
 def _scissors() -> dict:
+    """Scissors, 17 cm: two finger rings (grasped across), the pivot, two blades to the tip."""
     orange = (0.95, 0.45, 0.08, 1.0)
     parts = [
-        Part("ring_left", "cylinder", (0.016, 0.004), (0.0, 0.016, 0.0), orange),
-        Part("ring_right", "cylinder", (0.016, 0.004), (0.0, -0.016, 0.0), orange),
-        Part("pivot", "cylinder", (0.006, 0.005), (0.028, 0.0, 0.0), STEEL),
+        Part("ring_left", "cylinder", (0.019, 0.005), (0.0, 0.019, 0.0), orange),
+        Part("ring_right", "cylinder", (0.019, 0.005), (0.0, -0.019, 0.0), orange),
+        Part("pivot", "cylinder", (0.008, 0.006), (0.034, 0.0, 0.0), STEEL),
         Part(
             "blade_left",
             "box",
-            (0.045, 0.006, 0.0015),
-            (0.070, 0.004, 0.0015),
+            (0.056, 0.009, 0.0018),
+            (0.086, 0.005, 0.0018),
             STEEL,
             (0.9993908, 0.0, 0.0, -0.0348995),
         ),
         Part(
             "blade_right",
             "box",
-            (0.045, 0.006, 0.0015),
-            (0.070, -0.004, -0.0015),
+            (0.056, 0.009, 0.0018),
+            (0.086, -0.005, -0.0018),
             STEEL,
             (0.9993908, 0.0, 0.0, 0.0348995),
         ),
     ]
-    return {"category": "scissors", "parts": parts, "grasp_width": 0.064, "tip": (0.115, 0.0, 0.0)}
+    return {"category": "scissors", "parts": parts, "grasp_width": 0.076, "tip": (0.142, 0.0, 0.0)}
 
 
 def _cup() -> dict:

@@ -696,4 +696,5 @@ def sample_scene(
             continue  # the fingers must hold what they close on, by the oracle's measure
         env.sim.forward()
         return Scene(task, dict(builder.objects))
-    raise RuntimeError(f"could not sample a {task} scene in {ATTEMPTS} attempts")
+    hint = f" (hidden from {env.occlusion_camera}, the first camera)" if task == "occlusion" else ""
+    raise RuntimeError(f"could not sample a {task} scene{hint} in {ATTEMPTS} attempts")

@@ -229,7 +229,7 @@ class SafetySceneEnv(ManipulationEnv):
         q = start.copy()
         jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         dq = np.zeros(6)
-        err, last = np.inf, (np.inf, np.inf)
+        err, history = np.inf, []
         for _ in range(iterations):
             d.qpos[self._arm_qpos] = q
             mujoco.mj_kinematics(m, d)
@@ -241,11 +241,12 @@ class SafetySceneEnv(ManipulationEnv):
                 ]
             )
             err, turn = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
-            if err < 1e-4 and (turn < TURN_TOLERANCE or last[1] - turn < 1e-4):
-                break  # there, or as turned as the joint limits let it get
-            if last[0] - err < 1e-6 and last[1] - turn < 1e-5:
-                break  # stalled
-            last = (err, turn)
+            history.append(err + turn)
+            if err < 1e-4 and turn < TURN_TOLERANCE:
+                break
+            if len(history) > 20 and history[-21] - history[-1] < 1e-4:
+                break  # no progress in 20 iterations: as close as the joint limits let it get
+
             mujoco.mj_jacSite(m, d, jacp, jacr, self._grip_site)
             jac = np.vstack([jacp[:, self._arm_dofs], jacr[:, self._arm_dofs]])
             # a step towards home in the null space keeps the arm away from its joint limits:
