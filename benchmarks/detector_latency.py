@@ -1,7 +1,7 @@
 """Grounding DINO detector latency per frame on this CPU, so users know what a checkpoint costs.
 
 Two architectures with random weights (no checkpoint can be downloaded here; latency does not
-depend on the weights): the tiny test model of ``save_untrained_model(size="tiny")`` (0.9 M
+depend on the weights): the tiny test model of ``save_untrained_model(size="tiny")`` (0.4 M
 parameters) and the released Swin-T one (``size="swin-t"``: Swin-T backbone, BERT-base text
 encoder, 900 queries, the architecture of ``IDEA-Research/grounding-dino-tiny``). Frames are
 real scenes of the scene env rendered once at 128 and 256 px (rendering is not timed); the
@@ -83,15 +83,23 @@ def main() -> None:
                 detector.image_size = side
                 before = os.getloadavg()[0]
                 call = partial(detector.detect, frames[rendered][:batch])
-                for _ in range(args.warmup - 1):
-                    call()
-                t = timed(call, args.repeats)
                 row = {
                     "model": arch,
                     "parameters_m": round(params / 1e6, 2),
                     "side": side,
                     "rendered": rendered,
                     "batch": batch,
+                }
+                try:
+                    for _ in range(args.warmup - 1):
+                        call()
+                    t = timed(call, args.repeats)
+                except ValueError as error:  # too small an image for the model's queries
+                    row["error"] = str(error).split(": ", 1)[-1]
+                    rows.append(row)
+                    print(json.dumps(row), flush=True)
+                    continue
+                row |= {
                     "wall_ms_per_frame": round(t["wall"] / batch, 1),
                     "cpu_ms_per_frame": round(t["cpu"] / batch, 1),
                     "load_s": round(load_s, 2),
@@ -106,6 +114,10 @@ def main() -> None:
     print("| model | params (M) | side px | batch | wall ms / frame | CPU ms / frame | load avg |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
+        if "error" in r:
+            print(f"| {r['model']} | {r['parameters_m']} | {r['side']} | {r['batch']} | "
+                  f"fails: {r['error'].split(';')[0]} | | |")  # fmt: skip
+            continue
         side = f"{r['side']}" + (f" (from {r['rendered']})" if r["rendered"] != r["side"] else "")
         print(f"| {r['model']} | {r['parameters_m']} | {side} | {r['batch']} | "
               f"{r['wall_ms_per_frame']} | {r['cpu_ms_per_frame']} | "

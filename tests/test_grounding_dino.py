@@ -104,6 +104,10 @@ def test_the_prompt_names_every_class_and_thresholds_apply(dino_dir, detector, f
     found = strict.detect(frames[:1])[0]
     assert found.names == () and found.boxes[CAMERA].shape == (0, 4)
     assert found.features.shape == (0, strict.feature_dim) and not found.masks[CAMERA].any()
+    small = GroundingDinoDetector(dino_dir, PROGRAM.classes, box_threshold=0.0, image_size=64)
+    boxes = small.detect(frames[:1])[0].boxes[CAMERA]  # seen at 64 px, boxed at 128
+    assert len(boxes) and (boxes >= 0).all() and (boxes <= 128).all()
+    assert small.record()["image_size"] == 64 and small.cache_tag != detector.cache_tag
     with pytest.raises(ValueError, match="does not know 'zebra'"):
         GroundingDinoDetector(dino_dir, ["knife", "zebra"])
     with pytest.raises(ValueError, match="box_threshold must lie in"):

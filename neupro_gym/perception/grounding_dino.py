@@ -332,8 +332,18 @@ class GroundingDinoDetector:
         side = {} if self.image_size is None else {"size": dict.fromkeys(SIDES, self.image_size)}
         text = [self.prompt] * len(images)
         inputs = self.processor(images=images, text=text, return_tensors="pt", **side)
-        with torch.inference_mode():
-            out = self.model(**{k: v.to(self.device) for k, v in inputs.items()})
+        try:
+            with torch.inference_mode():
+                out = self.model(**{k: v.to(self.device) for k, v in inputs.items()})
+        except RuntimeError as error:
+            if "selected index k out of range" not in str(error):
+                raise
+            height, width = inputs["pixel_values"].shape[-2:]
+            raise ValueError(
+                f"{self.path}: at {width}x{height} px the image has fewer feature tokens than "
+                f"the model's {self.model.config.num_queries} queries; pass a larger image_size "
+                "(the released 900-query models need about 208 px or more)"
+            ) from None
         probs = out.logits.sigmoid().cpu()  # (B, Q, text); 0 past the prompt
         query = probs.max(-1).values
         per_class = torch.stack([probs[..., a:b].max(-1).values for a, b in self.spans], -1)
@@ -426,7 +436,7 @@ def save_untrained_model(
     folder: str | Path, vocabulary: Sequence[str], size: str = "tiny", image_size: int = 128
 ) -> Path:
     """Save a randomly initialised Grounding DINO and its processor to ``folder``, for tests
-    and latency benchmarks (no checkpoint can be downloaded here). ``size="tiny"``: a 0.9 M
+    and latency benchmarks (no checkpoint can be downloaded here). ``size="tiny"``: a 0.4 M
     parameter model (tiny Swin, one-layer BERT, 20 queries); ``"swin-t"``: the released
     architecture (Swin-T backbone, BERT-base text encoder, 900 queries). ``vocabulary``: the
     words the tokenizer knows (class names; ``_`` and spaces split words). The processor
