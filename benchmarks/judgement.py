@@ -6,8 +6,9 @@ epoch), test on group ``g``. Every table gives the mean and standard deviation o
 
 * RQ1: accuracy of each perceived predicate over the relevant atoms (those in some grounding of
   a rule in that scene) against the oracle atoms, NEUPRO trained from rule labels only.
-* RQ2: accuracy of every task's active rules on that task's records: NEUPRO per-task models
-  (trained on one task's records), one NEUPRO all-task model, and the black box per task.
+* RQ2: accuracy of every task's rule on that task's records ("all tasks": pooled over the
+  records): NEUPRO per-task models (trained on one task's records, every rule the scene masks
+  activate), one NEUPRO all-task model, and the black box per task.
 * RQ4: object-level transfer (trained on no record showing a mug, bottle or scissors, tested on
   the records that show one) and task-level transfer (trained without ``hard_above_laptop`` and
   ``sharp_close_person``, whose ``above``, ``close`` and ``holding`` are learnt in other tasks'
@@ -87,6 +88,7 @@ class Protocol:
         def __exit__(self, *_) -> None:
             elapsed = time.perf_counter() - self.start
             self.seconds[self.name] = self.seconds.get(self.name, 0.0) + elapsed
+            print(f"  {self.name}: {elapsed:.1f} s", file=sys.stderr, flush=True)
 
     def timed(self, name: str) -> _Timer:
         return self._Timer(self.seconds, name)
@@ -129,7 +131,7 @@ class Protocol:
                 out[name] = None
                 continue
             images = self.images.subset(records)
-            out[name] = rule_scores(model.predict(images), images.labels, images.mask)
+            out[name] = rule_scores(model.predict(images), images, records)
         out["picked"] = {"learning_rate": model.learning_rate, "epoch": model.epoch}
         return out
 
@@ -194,14 +196,24 @@ class Protocol:
         return result
 
 
-def rule_scores(p, labels, mask) -> dict:
-    """Accuracy, precision, recall, F1, n and ECE of rule values ``p`` on the active entries
-    (the same definitions as ``evaluate_model``'s ``all_tasks``)."""
+def rule_scores(p, images, records) -> dict:
+    """Accuracy, precision, recall, F1 and n of rule values ``p`` on each record's own task rule,
+    and the ECE over every active rule: the definitions of ``evaluate_model``'s ``all_tasks``
+    and ``calibration``."""
+    import torch
+
     from neupro_gym.training.evaluate import binary_scores, expected_calibration_error
 
-    active = mask.bool()
-    scores = binary_scores(p[active] >= 0.5, labels[active] > 0.5)
-    scores["ece"] = expected_calibration_error(p[active], labels[active])
+    active = images.mask.bool()
+    own = torch.zeros_like(active)
+    for k, record in enumerate(records):
+        if record.task in images.rules:
+            own[k, images.rules.index(record.task)] = True
+        else:
+            own[k] = True
+    own &= active
+    scores = binary_scores(p[own] >= 0.5, images.labels[own] > 0.5)
+    scores["ece"] = expected_calibration_error(p[active], images.labels[active])
     return scores
 
 
@@ -399,20 +411,72 @@ def markdown(title: str, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def summary(out: dict) -> str:
+    """The report of a run (or of merged runs) as markdown: a header line and every table."""
+    tables, s = out["tables"], out["settings"]
+    parts = [
+        f"{out['data']}: {out['records']} records, test groups "
+        f"{sorted(g['group'] for g in out['groups'])}, {s['epochs']} epochs (patience "
+        f"{s['patience']}), black box {s['blackbox_size']} px, learning rates "
+        f"{s['blackbox_learning_rates']}; mean ± std over groups\n"
+    ]
+    parts += [markdown(title, rows) + "\n" for title, rows in tables.items()]
+    seconds = [{"stage": k, "seconds": f"{v:.0f}"} for k, v in out["seconds"].items()]
+    parts.append(markdown("seconds", seconds))
+    return "\n".join(parts)
+
+
+def merge(paths: Sequence[Path]) -> dict:
+    """One result from the JSON outputs of runs over different groups of the same dataset."""
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    first = runs[0]
+    for path, run in zip(paths, runs, strict=True):
+        if (run["data"], run["records"], run["settings"]["epochs"]) != (
+            first["data"],
+            first["records"],
+            first["settings"]["epochs"],
+        ):
+            raise ValueError(f"{path}: another dataset or settings than {paths[0]}")
+    groups = sorted((g for run in runs for g in run["groups"]), key=lambda g: g["group"])
+    if len({g["group"] for g in groups}) < len(groups):
+        raise ValueError("the runs share a test group")
+    seconds: dict[str, float] = {}
+    for run in runs:
+        for k, v in run["seconds"].items():
+            seconds[k] = seconds.get(k, 0.0) + v
+    out = {**first, "groups": groups, "seconds": seconds}
+    out["tables"] = build_tables(groups, out["tasks"], out["predicates"])
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, required=True, help="a generated dataset folder")
+    parser.add_argument("--data", type=Path, help="a generated dataset folder")
     parser.add_argument("--groups", default=None, help="test groups, e.g. 0,1 (default: all five)")
     parser.add_argument("--epochs", type=int, default=None, help="epoch budget of every model")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--blackbox-size", type=int, default=64, help="black box input pixels")
+    parser.add_argument("--blackbox-size", type=int, default=48, help="black box input pixels")
     parser.add_argument(
-        "--blackbox-lrs", default="3e-3,1e-3,3e-4", help="black box learning rates to pick from"
+        "--blackbox-lrs", default="3e-3,1e-3", help="black box learning rates to pick from"
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1: shared CPUs)")
     parser.add_argument("--quick", action="store_true", help="smoke run: group 0, 3 epochs")
     parser.add_argument("--json", type=Path, help="write the raw metrics and tables here")
+    parser.add_argument(
+        "--merge", type=Path, nargs="+", help="print the tables of these JSON outputs together"
+    )
     args = parser.parse_args(argv)
+    if args.merge:
+        try:
+            out = merge(args.merge)
+        except (OSError, ValueError, KeyError) as error:
+            parser.error(f"--merge: {error}")
+        print(summary(out))
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=1))
+        return 0
+    if args.data is None:
+        parser.error("--data is required (or --merge)")
 
     import torch
 
@@ -445,34 +509,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(str(error))
     from tqdm import tqdm
 
-    results = []
+    results: list[dict] = []
     for group in tqdm(groups, desc="test groups", unit="group", disable=not progress):
         results.append(protocol.run_group(group))
         print(f"group {group} done after {time.perf_counter() - started:.0f} s", file=sys.stderr)
-    predicates = list(results[0]["all_task"]["predicates"]) if results[0]["all_task"] else []
-    tables = build_tables(results, protocol.tasks, predicates)
-    total = time.perf_counter() - started
-    print(
-        f"{args.data}: {len(protocol.records)} records, test groups {list(groups)}, "
-        f"{settings.epochs} epochs, {total:.0f} s; mean ± std over groups\n"
-    )
-    for title, rows in tables.items():
-        print(markdown(title, rows) + "\n")
-    print(
-        markdown(
-            "seconds", [{"stage": k, "seconds": f"{v:.0f}"} for k, v in protocol.seconds.items()]
-        )
-    )
-    if args.json:
         out = {
             "data": str(args.data),
             "records": len(protocol.records),
+            "tasks": protocol.tasks,
+            "predicates": list(results[0]["all_task"]["predicates"]),
             "settings": dataclasses.asdict(settings),
-            "seconds": {**protocol.seconds, "total": total},
-            "tables": tables,
+            "seconds": {**protocol.seconds, "total": time.perf_counter() - started},
             "groups": results,
         }
-        args.json.write_text(json.dumps(out, indent=1))
+        out["tables"] = build_tables(results, out["tasks"], out["predicates"])
+        if args.json:  # after every group, so an interrupted run keeps the finished ones
+            args.json.write_text(json.dumps(out, indent=1))
+    print(summary(out))
     return 0
 
 

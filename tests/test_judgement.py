@@ -57,6 +57,20 @@ def test_quick_run_prints_every_table_and_writes_json(tiny, tmp_path, capsys):
     assert set(group["blackbox"]) == set(TASKS)
     assert group["ablations"]["supervised atoms"]["all_tasks"]["n"] > 0
 
+    # runs over other groups merge into one table (here: the same run, relabelled as group 1)
+    other = dict(result, groups=[dict(group, group=1)])
+    second = tmp_path / "other.json"
+    second.write_text(json.dumps(other))
+    merged = tmp_path / "merged.json"
+    assert judgement.main(["--merge", str(out), str(second), "--json", str(merged)]) == 0
+    tables = json.loads(merged.read_text())["tables"]
+    assert all(
+        stat["groups"] == 2 and stat["std"] == 0 for stat in cells(tables["RQ2 task accuracy"])
+    )
+    with pytest.raises(SystemExit):
+        judgement.main(["--merge", str(out), str(out)])
+    assert "share a test group" in capsys.readouterr().err
+
 
 def test_bad_arguments_are_clear_errors(tmp_path, capsys):
     judgement = load_script()
