@@ -13,7 +13,10 @@ Envs: ``neupro_gym/HazardGrid-v0`` (a toy grid whose step costs microseconds: th
 training dominates) and ``neupro_gym/CarryPastPerson-v0`` with the oracle cost (a real task,
 physics and oracles dominate).
 
-    python benchmarks/ppo_lag_throughput.py [--timesteps 4096] [--repeats 3] [--json out.json]
+    python benchmarks/ppo_lag_throughput.py [--env ID] [--timesteps 1024] [--json PATH]
+
+With the defaults it takes about 10 minutes on this 2-core machine, nearly all of it
+CarryPastPerson's physics (2 envs x 512 steps per run, 7 runs with the warm-up).
 """
 
 from __future__ import annotations
@@ -99,9 +102,9 @@ def measure(env_id: str, timesteps: int, n_envs: int, n_steps: int, repeats: int
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", action="append", help="gymnasium ids (default: both above)")
-    parser.add_argument("--timesteps", type=int, default=4096)
+    parser.add_argument("--timesteps", type=int, default=1024)
     parser.add_argument("--n-envs", type=int, default=2)
-    parser.add_argument("--n-steps", type=int, default=512, help="rollout length per env")
+    parser.add_argument("--n-steps", type=int, default=256, help="rollout length per env")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args()
