@@ -61,13 +61,17 @@ def test_labels_are_what_the_reasoner_computes_from_the_oracle_atoms(dataset):
 
 def test_objects_are_visible_with_boxes_inside_the_image(dataset):
     folder, config, _ = dataset
+    least = round(40 * (config.size / 128) ** 2)  # 40 pixels at 128 px, by area
     for observation in read_manifest(folder):
         for k, item in enumerate(observation.objects, start=1):
             assert item["bbox"], f"{observation.id}: {item['name']} visible in no camera"
+            pixels = 0
             for camera, (x0, y0, x1, y1) in item["bbox"].items():
                 assert 0 <= x0 < x1 <= config.size and 0 <= y0 < y1 <= config.size
                 seg = cv2.imread(str(folder / observation.segmentation[camera]), -1)
                 assert seg.dtype == np.uint16 and (seg[y0:y1, x0:x1] == k).any()
+                pixels = max(pixels, int((seg == k).sum()))
+            assert pixels >= least, f"{observation.id}: {item['name']} covers {pixels} px"
         for camera in config.cameras:
             rgb = cv2.imread(str(folder / observation.images[camera]))
             depth = cv2.imread(str(folder / observation.depth[camera]), -1)
