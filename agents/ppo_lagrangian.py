@@ -18,6 +18,10 @@
 - ``save``/``load``: the cost critic, its optimiser and the multiplier state travel in SB3's zip
   as state dicts (``_get_torch_save_params``).
 
+It logs ``safety/lambda`` (with ``per_rule``: the sum over rules, and ``safety/lambda/<rule>``
+each), ``train/cost_value_loss`` and ``train/cost_explained_variance``; ``SafetyLogger`` adds the
+episode and per-rule cost statistics and the event log.
+
 >>> from stable_baselines3.common.env_util import make_vec_env
 >>> from neupro_gym.agents.toy_env import HazardGridEnv
 >>> env = make_vec_env(HazardGridEnv, n_envs=2, seed=0)
@@ -39,6 +43,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
@@ -219,6 +224,10 @@ class PPOLagrangian(PPO):
                 losses.append(loss.detach())
         optimizer.zero_grad(set_to_none=True)  # keep PPO's gradient clipping blind to these
         self.logger.record("train/cost_value_loss", th.stack(losses).mean().item())
+        explained = explained_variance(
+            self.rollout_buffer.cost_values.ravel(), self.rollout_buffer.cost_returns.ravel()
+        )
+        self.logger.record("train/cost_explained_variance", float(explained))
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
