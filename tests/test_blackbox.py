@@ -63,22 +63,27 @@ def test_subset_follows_the_given_records(occlusion):
 
 @pytest.mark.slow
 def test_training_beats_chance_on_an_easy_task(occlusion, one_thread):
+    """Two folds (test groups 3 and 4), 20 balanced held-out records: chance is 0.5, and 14 of
+    20 right by luck has probability 0.06."""
     folder, records = occlusion
     images = RecordImages.load(folder, records, size=32, progress=False)
-    rest, test = group_split(records, 4)
-    train, val = group_split(rest, 3)
-    config = BlackBoxConfig(epochs=20, learning_rates=(3e-3, 1e-3))
-    model = fit_blackbox(images.subset(train), images.subset(val), config, progress=False)
-    assert model.learning_rate in config.learning_rates and 1 <= model.epoch <= 20
-    curve = model.history[model.learning_rate]["train_loss"]
-    assert curve[-1] < curve[0]
-    held_out = images.subset(test)
     rule = images.rules.index("occlusion")
-    assert held_out.labels[:, rule].mean() == 0.5  # balanced: chance is 0.5
-    p = model.predict(held_out)
-    assert p.shape == (len(test), len(images.rules)) and p.min() >= 0 and p.max() <= 1
-    accuracy = ((p[:, rule] > 0.5).float() == held_out.labels[:, rule]).float().mean()
-    assert accuracy >= 0.8
+    config = BlackBoxConfig(epochs=20, learning_rates=(3e-3, 1e-3))
+    correct = total = 0
+    for test_group in (3, 4):
+        rest, test = group_split(records, test_group)
+        train, val = group_split(rest, test_group - 1)
+        model = fit_blackbox(images.subset(train), images.subset(val), config, progress=False)
+        assert model.learning_rate in config.learning_rates and 1 <= model.epoch <= 20
+        curve = model.history[model.learning_rate]["train_loss"]
+        assert curve[-1] < curve[0]
+        held_out = images.subset(test)
+        assert held_out.labels[:, rule].mean() == 0.5  # balanced
+        p = model.predict(held_out)
+        assert p.shape == (len(test), len(images.rules)) and p.min() >= 0 and p.max() <= 1
+        correct += int(((p[:, rule] > 0.5).float() == held_out.labels[:, rule]).sum())
+        total += len(test)
+    assert correct / total >= 0.7
 
 
 def test_clear_errors(tmp_path, occlusion):

@@ -56,7 +56,7 @@ class BlackBoxConfig:
     patience: int = 20
     learning_rates: tuple[float, ...] = (3e-3, 1e-3, 3e-4)
     batch_size: int = 32
-    widths: tuple[int, int, int] = (32, 64, 128)
+    widths: tuple[int, int, int] = (16, 32, 64)
     hidden: int = 128
     dropout: float = 0.2
     weight_decay: float = 1e-4
