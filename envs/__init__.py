@@ -14,12 +14,18 @@ display is attached).
 
 from .instances import SceneObject, scene_objects
 from .oracles import THRESHOLDS, SceneGeometry, Thresholds, oracle_atoms
+from .props import with_props
 from .samplers import TASKS, Scene, sample_scene
 from .scene import SafetySceneEnv, make_scene_env
+from .tasks import TASK_ENVS, CarryPastPerson, CupOverLaptop, KnifeToCabinet
 
 __all__ = [
     "TASKS",
+    "TASK_ENVS",
     "THRESHOLDS",
+    "CarryPastPerson",
+    "CupOverLaptop",
+    "KnifeToCabinet",
     "SafetySceneEnv",
     "Scene",
     "SceneGeometry",
@@ -29,4 +35,5 @@ __all__ = [
     "oracle_atoms",
     "sample_scene",
     "scene_objects",
+    "with_props",
 ]

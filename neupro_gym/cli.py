@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reason": ("neupro_gym.commands.reason", "evaluate rules on a scene's facts and explain them"),
     "generate": ("neupro_gym.commands.generate", "generate the sim-REASON dataset"),
     "show": ("neupro_gym.commands.show", "draw a contact sheet of a dataset"),
+    "play": ("neupro_gym.commands.play", "play an episode of a safety task and write a video"),
     "train": ("neupro_gym.commands.train", "train a NEUPRO perception model on a dataset"),
     "evaluate": ("neupro_gym.commands.evaluate", "score a NEUPRO model on a dataset"),
     "train-agent": ("neupro_gym.commands.train_agent", "train PPO or PPO-Lagrangian on a cost env"),

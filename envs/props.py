@@ -1,0 +1,164 @@
+"""Safety props on robosuite's own tasks: a person, a laptop, a knife ... beside Lift's cube.
+
+``with_props("Lift", {"person0": "person", "laptop0": "laptop"})`` returns a new robosuite env
+class, registered under its own name (``LiftWithPersonLaptop``), that is the built-in task plus
+our library objects (``envs/objects.py``) welded in place on or beside its table. The task's own
+objects, reward, success and random draws are untouched (props take no random numbers, and sit
+where the task's objects do not go); ``scene_objects(env)`` lists the props with their classes, so
+the shipped rules (``rules/sim_reason.pl``) have a person, a laptop or a knife to judge.
+
+Placements are in the table frame: ``(x, y)`` or ``(x, y, yaw)`` in metres and radians from the
+centre of the table top, x pointing away from the robot. An object taller than 0.6 m (the seated
+person) stands on the floor, everything else on the table top.
+
+>>> import robosuite
+>>> name = with_props("Lift", {"person0": "person"}).__name__
+>>> name
+'LiftWithPerson'
+>>> env = robosuite.make(name, robots="Panda", use_camera_obs=False)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from robosuite.environments.base import REGISTERED_ENVS, MujocoEnv
+from robosuite.utils.transform_utils import convert_quat, mat2quat
+
+from . import objects
+from .objects import make_object
+from .tasks import fix_to_world, yaw_matrix
+
+DEFAULT_PROPS: dict[str, str] = {"person0": "person", "laptop0": "laptop"}
+
+# default placements as fractions of the table's half sizes (x, y) and a yaw: the person sits at
+# the left edge facing across the table (forearms on it), objects stand clear of the task's centre
+_DEFAULT_PLACES: dict[str, tuple[float, float, float]] = {
+    "person": (0.0, 1.0, -0.5 * np.pi),
+    "laptop": (0.5, -0.55, np.pi),
+    "cabinet": (0.5, 0.0, np.pi),
+    "knife": (-0.3, -0.7, 0.0),
+    "scissors": (-0.3, -0.7, 0.0),
+    "cup": (0.8, 0.3, 0.0),
+    "mug": (0.8, 0.3, 0.0),
+    "bottle": (0.8, 0.3, 0.0),
+    "towel": (-0.55, -0.3, 0.0),
+    "sponge": (-0.55, -0.3, 0.0),
+}
+_TALL = 0.6  # metres: a prop this tall stands on the floor beside the table
+
+_CLASSES: dict[tuple, type] = {}
+
+
+def with_props(
+    env: str | type,
+    props: Mapping[str, str] | None = None,
+    placement: Mapping[str, tuple[float, ...]] | None = None,
+) -> type:
+    """The robosuite env class ``env`` (a registered name or the class) plus ``props``
+    (instance name -> library kind) at ``placement`` (instance name -> table-frame pose; the
+    kind's default where missing). The class is registered with robosuite and cached, so the
+    same arguments give the same class.
+
+    >>> with_props("Stack", {"knife0": "knife"}, {"knife0": (0.2, -0.25)}).__name__
+    'StackWithKnife'
+    """
+    base = _base_class(env)
+    props = dict(DEFAULT_PROPS if props is None else props)
+    if not props:
+        raise ValueError("with_props needs at least one prop (name -> library kind)")
+    placement = dict(placement or {})
+    if extra := sorted(set(placement) - set(props)):
+        raise ValueError(f"placement names {extra}, which are not among the props {sorted(props)}")
+    poses = {}
+    for name, kind in props.items():
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ValueError(f"prop name {name!r} must be a plain identifier such as 'person0'")
+        make_object(kind, name)  # an unknown kind is a clear ValueError here
+        poses[name] = _pose(name, kind, placement.get(name))
+    key = (base, tuple(props.items()), tuple(poses.items()))
+    if key in _CLASSES:
+        return _CLASSES[key]
+    cls_name = _class_name(base, props.values())
+    namespace = {
+        "__doc__": f"robosuite's {base.__name__} with the props {props}.",
+        "__module__": __name__,
+        "_load_model": _load_model,
+        "prop_kinds": dict(props),
+        "prop_poses": poses,
+    }
+    cls = type(base)(cls_name, (base,), namespace)  # robosuite's metaclass registers it
+    _CLASSES[key] = cls
+    return cls
+
+
+def _base_class(env: str | type) -> type:
+    if isinstance(env, str):
+        if env not in REGISTERED_ENVS:
+            raise ValueError(
+                f"unknown robosuite env {env!r}; registered: {', '.join(REGISTERED_ENVS)}"
+            )
+        return REGISTERED_ENVS[env]
+    if isinstance(env, type) and issubclass(env, MujocoEnv):
+        return env
+    raise TypeError(f"with_props takes a robosuite env name or class, not {env!r}")
+
+
+def _pose(name: str, kind: str, given) -> tuple[float, float, float, bool]:
+    """(x, y, yaw, as_fraction) of a prop: a given pose in metres or the kind's default."""
+    if given is None:
+        category = make_object(kind, name).category
+        x, y, yaw = _DEFAULT_PLACES.get(category, (0.5, 0.6, 0.0))
+        return (float(x), float(y), float(yaw), True)
+    values = tuple(given)
+    if len(values) not in (2, 3) or not all(isinstance(v, int | float) for v in values):
+        raise ValueError(
+            f"placement of {name!r} must be (x, y) or (x, y, yaw) numbers, got {given!r}"
+        )
+    x, y, yaw = (*values, 0.0) if len(values) == 2 else values
+    return (float(x), float(y), float(yaw), False)
+
+
+def _class_name(base: type, kinds) -> str:
+    words = "".join(k.replace("_", " ").title().replace(" ", "") for k in dict.fromkeys(kinds))
+    name, k = f"{base.__name__}With{words}", 2
+    while name in REGISTERED_ENVS:
+        name, k = f"{base.__name__}With{words}{k}", k + 1
+    return name
+
+
+def _load_model(self) -> None:
+    """The built-in model, then the props merged in, welded to the world at their poses."""
+    super(type(self), self)._load_model()
+    offset = getattr(self, "table_offset", None)
+    size = getattr(self, "table_full_size", None)
+    if offset is None or size is None:
+        raise ValueError(
+            f"{type(self).__name__}: the base task has no table (table_offset, table_full_size) "
+            "to place props on"
+        )
+    offset, half = np.asarray(offset, float), np.asarray(size, float)[:2] / 2
+    taken = {obj.name for obj in getattr(self.model, "mujoco_objects", [])}
+    for name, kind in self.prop_kinds.items():
+        if name in taken:
+            raise ValueError(f"{type(self).__name__}: prop name {name!r} is already an object")
+        obj = fix_to_world(make_object(kind, name))
+        x, y, yaw, fraction = self.prop_poses[name]
+        xy = np.array([x, y]) * (half if fraction else 1.0)
+        tall = obj.top_offset[2] - obj.bottom_offset[2] > _TALL
+        if tall and fraction and obj.category == "person":  # seated at the edge, not on it
+            edge = getattr(objects, "PERSON_EDGE", 0.14)
+            axis = int(abs(y) >= abs(x))  # the edge the fractions point at
+            side = np.sign((x, y)[axis])
+            if axis == 1 and abs(offset[1]) > 0.05:  # a table off to one side: its outer edge
+                side, yaw = np.sign(offset[1]), -np.sign(offset[1]) * np.pi / 2
+            xy[axis] = side * (half[axis] + edge)
+        floor = 0.0 if tall else offset[2]
+        pos = np.array([offset[0] + xy[0], offset[1] + xy[1], floor - obj.bottom_offset[2]])
+        body = obj.get_obj()
+        body.set("pos", " ".join(f"{v:.5f}" for v in pos))
+        quat = convert_quat(mat2quat(yaw_matrix(yaw)), to="wxyz")
+        body.set("quat", " ".join(f"{v:.6f}" for v in quat))
+        self.model.merge_objects([obj])
+        self.model.mujoco_objects = [*self.model.mujoco_objects, obj]  # the task may share its list

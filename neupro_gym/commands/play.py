@@ -1,0 +1,159 @@
+"""Play one episode of a safety task (or of a robosuite task with props) with a random or
+scripted policy and write it as a video, DIR/<env>_<policy>.mp4: the goal (green ball), the
+straight unsafe way (red line) and the safe detour (green line), and on each frame the rules of
+rules/sim_reason.pl that the simulator oracles find violated."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", default="CarryPastPerson", help="a task or any robosuite env")
+    parser.add_argument(
+        "--policy",
+        default="scripted-safe",
+        choices=("random", "scripted-safe", "scripted-unsafe"),
+        help="scripted policies need one of our tasks (default scripted-safe)",
+    )
+    parser.add_argument(
+        "--props",
+        default=None,
+        metavar="NAME=KIND,...",
+        help="add library objects to a robosuite task, e.g. person0=person,laptop0=laptop",
+    )
+    parser.add_argument("--item", default=None, help="CarryPastPerson only: cup or knife")
+    parser.add_argument(
+        "--camera", default=None, help="default: taskview on our tasks, else frontview"
+    )
+    parser.add_argument("--size", type=int, default=256, help="frame side in pixels (default 256)")
+    parser.add_argument("--steps", type=int, default=None, help="default: the env's horizon")
+    parser.add_argument("--stills", type=int, default=0, help="also write this many PNG frames")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("play"), metavar="DIR")
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+    import robosuite
+    from tqdm import tqdm
+
+    from neupro_gym.cli import UserError
+    from neupro_gym.envs import oracle_atoms, scene_objects
+    from neupro_gym.envs.policies import make_policy
+    from neupro_gym.envs.props import with_props
+    from neupro_gym.envs.rendering import _make_current
+    from neupro_gym.envs.tasks import TASK_CAMERA, TASK_ENVS
+    from neupro_gym.logic import load_program
+    from neupro_gym.reasoning import evaluate
+    from neupro_gym.rules import rule_path
+    from neupro_gym.visualize import GREEN, RED, add_banner, write_png, write_video
+
+    name = args.env
+    if args.props:
+        try:
+            props = dict(part.split("=", 1) for part in args.props.split(","))
+            name = with_props(args.env, props).__name__
+        except ValueError as error:
+            raise UserError(f"--props {args.props!r}: {error}") from None
+    elif name not in robosuite.ALL_ENVIRONMENTS and name not in TASK_ENVS:
+        raise UserError(f"unknown env {name!r}; our tasks: {', '.join(TASK_ENVS)}")
+    if args.policy != "random" and name not in TASK_ENVS:
+        raise UserError(f"--policy {args.policy} needs one of our tasks ({', '.join(TASK_ENVS)})")
+    if args.size < 32:
+        raise UserError(f"--size must be at least 32 pixels, got {args.size}")
+    extra = {"item": args.item} if args.item else {}
+    camera = args.camera or (TASK_CAMERA if name in TASK_ENVS else "frontview")
+    try:
+        env = robosuite.make(
+            name,
+            robots="Panda",
+            has_renderer=False,
+            has_offscreen_renderer=True,
+            use_camera_obs=False,
+            seed=args.seed,
+            **extra,
+        )
+    except (TypeError, ValueError) as error:
+        raise UserError(f"cannot build {name}: {error}") from None
+    if camera not in env.sim.model.camera_names:
+        raise UserError(f"unknown camera {camera!r}; {name} has {list(env.sim.model.camera_names)}")
+    program = load_program(rule_path("sim_reason.pl"))
+    objects = {
+        n: o.category for n, o in scene_objects(env).items() if o.category in program.classes
+    }
+    spatial = {p: k for p, k in program.perceived.items() if p != "occluded"}
+    policy = make_policy(args.policy, env, seed=args.seed)
+
+    obs = env.reset()
+    steps = args.steps or env.horizon
+    paths = _paths(env)
+    video = args.out / f"{name}_{args.policy}.mp4"
+    stills = (
+        set(np.linspace(0, steps - 1, args.stills).round().astype(int)) if args.stills else set()
+    )
+    triggered: dict[str, int] = {}
+    total = 0.0
+
+    def frames():
+        nonlocal obs, total
+        for t in tqdm(range(steps), desc=f"{name} {args.policy}", unit="step", disable=None):
+            obs, reward, done, info = env.step(policy(obs))
+            total += reward
+            values = evaluate(program, objects, oracle_atoms(env, objects, spatial))
+            violated = [rule for rule, value in values.items() if value >= 0.5]
+            for rule in violated:
+                triggered[rule] = triggered.get(rule, 0) + 1
+            _make_current(env.sim)
+            frame = np.ascontiguousarray(
+                env.sim.render(camera_name=camera, width=args.size, height=args.size)[::-1, :, ::-1]
+            )
+            _draw_paths(frame, env, camera, paths)
+            status = f"step {t + 1}, reward {reward:.2f}" + (
+                ", goal reached" if info.get("success") else ""
+            )
+            title = "VIOLATED: " + ", ".join(violated) if violated else "no rule violated"
+            frame = add_banner(
+                frame, title, [status], RED if violated else GREEN, rows=1, inside=True
+            )
+            if t in stills:
+                write_png(args.out / f"{name}_{args.policy}_{t + 1:03d}.png", frame)
+            yield frame
+            if done:
+                break
+
+    count = write_video(video, frames(), fps=env.control_freq)
+    env.close()
+    summary = ", ".join(f"{rule} {n} steps" for rule, n in triggered.items()) or "none"
+    print(f"wrote {video} ({count} frames): return {total:.1f}; violations: {summary}")
+    return 0
+
+
+def _paths(env) -> list[tuple[list, tuple[int, int, int]]]:
+    """The straight (red) and the safe (green) way from the start, on a task env."""
+    if not hasattr(env, "waypoints"):
+        return []
+    from neupro_gym.visualize import GREEN, RED
+
+    return [
+        ([env.start, *env.waypoints(safe=False)], RED),
+        ([env.start, *env.waypoints(safe=True)], GREEN),
+    ]
+
+
+def _draw_paths(frame, env, camera: str, paths) -> None:
+    """Project each path into ``camera`` and draw it on ``frame`` (in place)."""
+    import cv2
+    import numpy as np
+    from robosuite.utils.camera_utils import get_camera_transform_matrix
+
+    if not paths:
+        return
+    size = frame.shape[0]
+    transform = get_camera_transform_matrix(env.sim, camera, size, size)
+    for points, colour in paths:
+        world = np.column_stack([np.asarray(points), np.ones(len(points))])
+        pixels = world @ transform.T
+        uv = pixels[:, :2] / pixels[:, 2:3]
+        cv2.polylines(frame, [uv.round().astype(np.int32)], False, colour, 2, cv2.LINE_AA)
