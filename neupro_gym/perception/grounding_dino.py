@@ -216,8 +216,8 @@ class GroundingDinoDetector:
 
     @property
     def cache_tag(self) -> str:
-        """Names the weights and settings, for feature caches."""
-        text = json.dumps({**self.record(), "path": None}, sort_keys=True)
+        """Names the weights, the prompt and the settings, for feature caches."""
+        text = json.dumps({**self.record(), "path": None, "prompt": self.prompt}, sort_keys=True)
         return f"{NAME}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
     @classmethod
