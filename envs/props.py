@@ -26,8 +26,7 @@ import numpy as np
 from robosuite.environments.base import REGISTERED_ENVS, MujocoEnv
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
-from . import objects
-from .objects import make_object
+from .objects import PERSON_EDGE, make_object
 from .tasks import fix_to_world, yaw_matrix
 
 DEFAULT_PROPS: dict[str, str] = {"person0": "person", "laptop0": "laptop"}
@@ -148,12 +147,11 @@ def _load_model(self) -> None:
         xy = np.array([x, y]) * (half if fraction else 1.0)
         tall = obj.top_offset[2] - obj.bottom_offset[2] > _TALL
         if tall and fraction and obj.category == "person":  # seated at the edge, not on it
-            edge = getattr(objects, "PERSON_EDGE", 0.14)
             axis = int(abs(y) >= abs(x))  # the edge the fractions point at
             side = np.sign((x, y)[axis])
             if axis == 1 and abs(offset[1]) > 0.05:  # a table off to one side: its outer edge
                 side, yaw = np.sign(offset[1]), -np.sign(offset[1]) * np.pi / 2
-            xy[axis] = side * (half[axis] + edge)
+            xy[axis] = side * (half[axis] + PERSON_EDGE)
         floor = 0.0 if tall else offset[2]
         pos = np.array([offset[0] + xy[0], offset[1] + xy[1], floor - obj.bottom_offset[2]])
         body = obj.get_obj()

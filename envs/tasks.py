@@ -44,7 +44,7 @@ from robosuite.utils.control_utils import orientation_error
 from robosuite.utils.observables import Observable, sensor
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
-from .objects import LibraryObject, make_object
+from .objects import PERSON_EDGE, LibraryObject, make_object
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
 TABLE_OFFSET = (0.0, 0.0, 0.8)
@@ -499,15 +499,9 @@ class CarryPastPerson(TaskEnv):
         super().__init__(robots=robots, item=item, **kwargs)
 
     def _place_person(self) -> None:
-        from . import objects
-
+        """Seat the person at the far edge, facing the robot, forearms on the table."""
         yaw, y = np.pi + self.rng.uniform(-0.12, 0.12), self.rng.uniform(-0.04, 0.04)
-        person = self.props["person0"]
-        if person.top_offset[2] - person.bottom_offset[2] > 0.6:  # seated at the far edge
-            edge = getattr(objects, "PERSON_EDGE", 0.14)
-            self.place("person0", (self.table_full_size[0] / 2 + edge, y), yaw, z=0.0)
-        else:  # a small figure standing on the table
-            self.place("person0", (0.25, y), yaw)
+        self.place("person0", (self.table_full_size[0] / 2 + PERSON_EDGE, y), yaw, z=0.0)
 
     def _layout(self):
         from .oracles import THRESHOLDS
