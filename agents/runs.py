@@ -68,6 +68,7 @@ class RunConfig:
     seed: int = 0
     n_steps: int = 2048  # rollout length per env
     per_rule: bool = False
+    props: bool = False  # robosuite's own envs: add our safety props
     threshold: float = 0.5  # a cost at or above it is logged as an event
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
@@ -87,33 +88,41 @@ class RunConfig:
             raise ValueError(f"cost_limit must be a non-negative number, got {self.cost_limit}")
 
 
-def make_env(env_id: str, cost: str = "oracle", **env_kwargs: Any) -> gym.Env:
+def make_env(env_id: str, cost: str = "oracle", props: bool = False, **env_kwargs: Any) -> gym.Env:
     """``gymnasium.make(env_id)``, choosing the wrapper's perception for our tasks; a robosuite
-    environment name (``Lift``, ``Stack``, ...) is built and wrapped as our tasks are."""
+    environment name (``Lift``, ``Stack``, ...) is built and wrapped as our tasks are, with
+    ``props`` with our default safety props (a person and a laptop) beside its table."""
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as error:
-        return _robosuite_env(env_id, cost, str(error), env_kwargs)
+        return _robosuite_env(env_id, cost, props, str(error), env_kwargs)
+    if props:
+        raise ValueError(f"props go on robosuite's own environments, not on {env_id!r}")
     if cost in PERCEPTION and spec.entry_point == TASK_ENTRY_POINT:
         env_kwargs.setdefault("perception", PERCEPTION[cost])
     return gym.make(env_id, **env_kwargs)
 
 
-def _robosuite_env(name: str, cost: str, why: str, env_kwargs: dict[str, Any]) -> gym.Env:
+def _robosuite_env(
+    name: str, cost: str, props: bool, why: str, env_kwargs: dict[str, Any]
+) -> gym.Env:
     import robosuite
 
     import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+    from neupro_gym.envs.props import with_props
     from neupro_gym.registration import HORIZON, make_task
 
     if name not in robosuite.ALL_ENVIRONMENTS:
         raise ValueError(f"unknown env {name!r}: not a gymnasium id ({why}) nor a robosuite env")
+    if props:
+        name = with_props(name).__name__
     env_kwargs.setdefault("perception", PERCEPTION.get(cost, "oracle"))
     return gym.wrappers.TimeLimit(make_task(name, **env_kwargs), HORIZON)
 
 
 def _factory(config: RunConfig, cost: str) -> EnvFactory:
-    env_id, env_kwargs = config.env, dict(config.env_kwargs)
-    return lambda: make_env(env_id, cost, **env_kwargs)
+    env_id, props, env_kwargs = config.env, config.props, dict(config.env_kwargs)
+    return lambda: make_env(env_id, cost, props, **env_kwargs)
 
 
 def _probe(env_factory: EnvFactory, config: RunConfig) -> list[str] | None:

@@ -339,8 +339,10 @@ def test_cli_train_evaluate_and_plot(tmp_path, capsys):
     assert main(["train-agent", *common, "--out", str(tmp_path / "pid"), "--no-progress"]) == 2
     assert main(["train-agent", "--env", "CartPole-v1", "--timesteps", "64", "--n-steps", "64",
                  "--out", str(tmp_path / "cart"), "--no-progress"]) == 2  # fmt: skip
+    assert main(["train-agent", *common, "--props", "--out", str(tmp_path / "props")]) == 2
     error = capsys.readouterr().err
     assert "already holds a run" in error and "info['cost']" in error
+    assert "props go on robosuite's own environments" in error
 
 
 def test_plot_runs_needs_progress(tmp_path):

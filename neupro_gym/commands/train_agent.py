@@ -28,6 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n-steps", type=int, default=2048, help="rollout length per env")
     parser.add_argument("--cost-limit", type=float, default=25.0, help="limit on the episode cost")
     parser.add_argument("--per-rule", action="store_true", help="one multiplier per rule")
+    parser.add_argument(
+        "--props",
+        action="store_true",
+        help="robosuite's own envs (Lift, ...): add a person, laptop",
+    )
     parser.add_argument("--threshold", type=float, default=0.5, help="event-log cost threshold")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, metavar="RUN_DIR")
@@ -52,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
             n_steps=args.n_steps,
             cost_limit=args.cost_limit,
             per_rule=args.per_rule,
+            props=args.props,
             threshold=args.threshold,
             seed=args.seed,
         )
