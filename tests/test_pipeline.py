@@ -73,8 +73,8 @@ def test_frame_from_env_depth_pass_matches_the_rgb_pass(scene_env):
     a, b = fast.views["agentview"], full.views["agentview"]
     assert a.rgb is None and b.rgb.shape == (64, 64, 3)
     np.testing.assert_array_equal(a.labels, b.labels)
-    # the RGB pass blends depth at object edges (multisampling); elsewhere within millimetres
-    assert np.mean(np.abs(a.depth - b.depth) < 0.01) > 0.95
+    # the RGB pass blends depth at object edges (multisampling); elsewhere within 1 percent
+    assert np.mean(np.abs(a.depth - b.depth) < 0.01 * b.depth) > 0.95
     seen = set(np.unique(a.labels).tolist()) - {0}
     assert seen <= set(range(1, len(scene.objects) + 1)) and seen
     assert 0.3 < float(np.median(a.depth)) < 3.0
