@@ -150,6 +150,12 @@ def test_a_missing_or_incomplete_model_folder_is_a_clear_error(dino_dir, tmp_pat
     assert "processor_config.json or preprocessor_config.json" in message
     assert "tokenizer.json or vocab.txt" in message and "the model configuration" not in message
     assert "save_pretrained" in message
+    damaged = tmp_path / "damaged"
+    shutil.copytree(dino_dir, damaged)
+    weights = (damaged / "model.safetensors").read_bytes()
+    (damaged / "model.safetensors").write_bytes(weights[: len(weights) // 3])
+    with pytest.raises(ValueError, match="do not load as a Grounding DINO"):
+        GroundingDinoDetector(damaged, ["knife"])
 
 
 def test_a_frame_without_rgb_is_a_clear_error(detector, frames):

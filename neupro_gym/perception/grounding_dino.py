@@ -162,10 +162,18 @@ class GroundingDinoDetector:
         self.prompts = {c: p for c, p in dict(prompts or {}).items() if c in self.classes}
         self.class_map = class_map if isinstance(class_map, ClassMap) else ClassMap(class_map)
         self.device = torch.device(device)
-        self.processor = GroundingDinoProcessor.from_pretrained(folder, local_files_only=True)
-        self.model = GroundingDinoForObjectDetection.from_pretrained(
-            folder, local_files_only=True, use_safetensors=True
-        ).to(self.device)
+        from safetensors import SafetensorError
+
+        try:
+            self.processor = GroundingDinoProcessor.from_pretrained(folder, local_files_only=True)
+            self.model = GroundingDinoForObjectDetection.from_pretrained(
+                folder, local_files_only=True, use_safetensors=True
+            ).to(self.device)
+        except (OSError, ValueError, KeyError, SafetensorError) as error:
+            raise ValueError(
+                f"{folder}: its files do not load as a Grounding DINO ({type(error).__name__}: "
+                f"{str(error).splitlines()[0] if str(error) else 'no detail'}); save it again"
+            ) from None
         self.model.eval()
         self.fingerprint = fingerprint(folder)
         words = [self.prompts.get(c, c.replace("_", " ")) for c in self.classes]
