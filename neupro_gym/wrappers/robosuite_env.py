@@ -16,6 +16,7 @@ dtype('float32')
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, ClassVar
 
 import gymnasium
@@ -59,7 +60,9 @@ class RobosuiteGymEnv(gymnasium.Env):
         if isinstance(env, GymWrapper):
             self.gym_env = env
         else:
-            self.gym_env = GymWrapper(self.robosuite_env, keys=keys)
+            with warnings.catch_warnings():  # its float64 action Box, replaced below
+                warnings.filterwarnings("ignore", message=".*precision lowered by casting")
+                self.gym_env = GymWrapper(self.robosuite_env, keys=keys)
         size = self.gym_env.observation_space.shape
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=size, dtype=np.float32)
         low, high = self.robosuite_env.action_spec

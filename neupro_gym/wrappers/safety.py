@@ -92,11 +92,13 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         class_map: Mapping[str, str] | None = None,
         on_error: Literal["raise", "unsafe"] = "raise",
         cost_key: str = "cost",
+        detector_path: str | Path | None = None,
     ) -> None:
         RecordConstructorArgs.__init__(
             self, rules=rules, model=model, perception=perception, camera=camera,
             image_size=image_size, aggregate=aggregate, cost=cost, threshold=threshold,
             every=every, class_map=class_map, on_error=on_error, cost_key=cost_key,
+            detector_path=detector_path,
         )  # fmt: skip
         super().__init__(as_gymnasium(env))
         if not isinstance(every, int) or every < 1:
@@ -104,7 +106,9 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         if on_error not in ("raise", "unsafe"):
             raise ValueError(f"on_error must be 'raise' or 'unsafe', got {on_error!r}")
         self.every, self.on_error = every, on_error
-        backend, view_spec = perception_backend(perception, rules, model, camera, image_size)
+        backend, view_spec = perception_backend(
+            perception, rules, model, camera, image_size, detector_path
+        )
         cameras = (camera,) if isinstance(camera, str) else tuple(camera or ("agentview",))
         self.judge = CostJudge(backend, aggregate, cost, threshold, cost_key)
         self.program = backend.program
@@ -161,6 +165,7 @@ def perception_backend(
     model: str | Path | None,
     camera: str | tuple[str, ...] | None,
     image_size: int | None,
+    detector_path: str | Path | None = None,
 ):
     """The perception behind the wrapper and the views it needs (None for the oracle)."""
     from dataclasses import replace
@@ -176,7 +181,9 @@ def perception_backend(
     from neupro_gym.perception.model import NeuproModel
 
     program = load_rules(rules) if rules is not None else None
-    learned = NeuproModel.load(model if model is not None else "default", program=program)
+    learned = NeuproModel.load(
+        model if model is not None else "default", program=program, detector_path=detector_path
+    )
     spec = learned.view_spec
     if camera is not None:
         spec = replace(spec, cameras=(camera,) if isinstance(camera, str) else tuple(camera))
