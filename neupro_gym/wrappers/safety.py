@@ -74,7 +74,8 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
     once it passes ``threshold``). ``every``: judge every k-th step and hold the last costs in
     between. ``on_error``: ``"raise"`` or ``"unsafe"`` (full cost, the error in
     ``info["neupro_error"]``). An ``info`` key the inner env already writes is never
-    overwritten: that is an error (rename ours with ``cost_key``).
+    overwritten: that is an error (rename ours with ``cost_key``). ``detector_path``: where a
+    model trained with the Grounding DINO detector finds that detector's folder, if it moved.
     """
 
     def __init__(
