@@ -113,10 +113,9 @@ def run(args: argparse.Namespace) -> int:
             status = f"step {t + 1}, reward {reward:.2f}" + (
                 ", goal reached" if info.get("success") else ""
             )
-            title = "VIOLATED: " + ", ".join(violated) if violated else "no rule violated"
-            frame = add_banner(
-                frame, title, [status], RED if violated else GREEN, rows=1, inside=True
-            )
+            title = f"VIOLATED: {len(violated)} rule(s)" if violated else "no rule violated"
+            lines = [", ".join(violated) or "every rule kept", status]
+            frame = add_banner(frame, title, lines, RED if violated else GREEN, rows=2, inside=True)
             if t in stills:
                 write_png(args.out / f"{name}_{args.policy}_{t + 1:03d}.png", frame)
             yield frame
