@@ -335,6 +335,7 @@ def _has_cycle(calls: set[tuple[str, str]]) -> bool:
     return any(reaches(name, name, {name}) for name in edges)
 
 
+@pytest.mark.slow
 @settings(max_examples=400, suppress_health_check=[HealthCheck.too_slow])
 @given(grammar_programs())
 def test_fuzz_programs_from_the_grammar(drawn):

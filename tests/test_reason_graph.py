@@ -155,7 +155,10 @@ SCENES = [
 ]
 
 
-@pytest.mark.parametrize("reasoner", [GraphReasoner, TensorReasoner, PaddedReasoner])
+@pytest.mark.parametrize(
+    "reasoner",
+    [GraphReasoner, pytest.param(TensorReasoner, marks=pytest.mark.slow), PaddedReasoner],
+)
 @pytest.mark.parametrize("gamma", [0.1, 1.0])
 def test_gradcheck(reasoner, gamma):
     batch = Grounder(STACKED).ground(SCENES)
