@@ -48,7 +48,7 @@ def markdown(metrics: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from neupro_gym.cli import UserError
+    from neupro_gym.errors import UserError
     from neupro_gym.perception.checkpoint import CheckpointError
     from neupro_gym.perception.model import NeuproModel
     from neupro_gym.training import evaluate_model

@@ -19,7 +19,7 @@ def run(args: argparse.Namespace) -> int:
 
     from neupro_gym.agents.costs import CostInfoError
     from neupro_gym.agents.runs import evaluate
-    from neupro_gym.cli import UserError
+    from neupro_gym.errors import UserError
 
     torch.set_num_threads(1)  # small networks: threads only contend with the envs
     try:

@@ -39,12 +39,12 @@ def run(args: argparse.Namespace) -> int:
     import robosuite
     from tqdm import tqdm
 
-    from neupro_gym.cli import UserError
     from neupro_gym.envs import oracle_atoms, scene_objects
     from neupro_gym.envs.policies import make_policy
     from neupro_gym.envs.props import with_props
     from neupro_gym.envs.rendering import _make_current
     from neupro_gym.envs.tasks import TASK_CAMERA, TASK_ENVS
+    from neupro_gym.errors import UserError
     from neupro_gym.logic import load_program
     from neupro_gym.reasoning import evaluate
     from neupro_gym.rules import rule_path

@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from neupro_gym.agents.plots import plot_runs
-    from neupro_gym.cli import UserError
+    from neupro_gym.errors import UserError
 
     out = args.out or args.run_dirs[0] / "curves.png"
     try:
