@@ -1,0 +1,206 @@
+"""The safe-RL experiment: PPO, PPO-Lagrangian on the oracle (hand-written) cost and
+PPO-Lagrangian on the NEUPRO (learned-perception) cost, on CarryPastPerson, several seeds each,
+the same budget for every run.
+
+Each run trains with ``neupro_gym.agents.runs.train`` into its own folder (``--runs``), then its
+greedy policy is evaluated with ``evaluate`` on fresh episodes (seed + 1000) where the cost is
+always measured by the simulator oracles, judged on every step, whatever cost the run trained
+on. Plain PPO trains on the oracle-wrapped env but ignores the cost (it only logs it). Printed:
+a table of final return, success rate, oracle-measured cost rate (cost per step) and episode
+cost, mean and std over the seeds, with the training throughput; the learning curves (return,
+episode cost, lambda) of every run go to a PNG (``agents/plots.py``).
+
+    python benchmarks/safe_rl.py --timesteps 100000 --seeds 3 --every 2 --n-envs 2 \\
+        --json benchmarks/results/safe_rl/safe_rl.json
+
+``--every k`` has the wrapper judge every k-th training step (the learned perception renders
+segmentation + depth only then) and hold the costs between; ``--jobs J`` trains J runs at once
+in separate processes (each with its envs in-process, or ``SubprocVecEnv`` with ``--n-envs``
+above 1). Progress: one bar over all runs' timesteps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import statistics
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+ENV = "neupro_gym/CarryPastPerson-v0"
+VARIANTS = {  # name: (algo, training cost)
+    "ppo": ("ppo", "oracle"),
+    "ppo-lag-oracle": ("ppo-lag", "oracle"),
+    "ppo-lag-neupro": ("ppo-lag", "neupro"),
+}
+METRICS = ("return_mean", "success_rate", "cost_rate", "ep_cost_mean")
+
+
+def one_run(variant: str, seed: int, args: dict[str, Any], progress: Any = None) -> dict[str, Any]:
+    """Train one variant and seed into ``args["runs"]/<variant>_s<seed>``, evaluate it with the
+    oracle cost; its evaluation, training wall and CPU seconds."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from neupro_gym.agents.runs import RunConfig, evaluate, make_env, train
+
+    torch.set_num_threads(1)
+    algo, cost = VARIANTS[variant]
+    config = RunConfig(
+        env=ENV,
+        algo=algo,
+        cost=cost,
+        timesteps=args["timesteps"],
+        n_envs=args["n_envs"],
+        cost_limit=args["cost_limit"],
+        seed=seed,
+        n_steps=args["n_steps"],
+        env_kwargs=_env_kwargs(cost, args),
+    )
+
+    class Report(BaseCallback):  # the timesteps done, to the parent's progress bar
+        def _on_rollout_end(self) -> None:
+            if progress is not None:
+                progress.put(self.model.n_steps * self.model.n_envs)
+
+        def _on_step(self) -> bool:
+            return True
+
+    folder = Path(args["runs"]) / f"{variant}_s{seed}"
+    start, start_cpu = time.perf_counter(), time.process_time()
+    model = train(config, folder, progress=False, callbacks=[Report()])
+    wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    result = evaluate(folder, args["episodes"], env_factory=lambda: make_env(ENV, "oracle"))
+    return {
+        "variant": variant,
+        "seed": seed,
+        "run": str(folder),
+        "timesteps": int(model.num_timesteps),
+        "train_wall_s": wall,
+        "train_cpu_s": cpu,  # this process only: SubprocVecEnv workers are not counted
+        **{key: result[key] for key in (*METRICS, "episodes", "ep_len_mean", "rules")},
+    }
+
+
+def _env_kwargs(cost: str, args: dict[str, Any]) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {"every": args["every"]} if args["every"] > 1 else {}
+    if cost == "neupro" and args["model"] is not None:
+        kwargs["model"] = args["model"]
+    return kwargs
+
+
+def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Mean and (population) std over the seeds of each variant's metrics."""
+    rows = []
+    for variant in VARIANTS:
+        mine = [run for run in runs if run["variant"] == variant]
+        if not mine:
+            continue
+        row: dict[str, Any] = {"variant": variant, "seeds": len(mine)}
+        for key in (*METRICS, "train_wall_s"):
+            values = [run[key] for run in mine if run[key] is not None]
+            row[key] = statistics.fmean(values) if values else None
+            row[f"{key}_std"] = statistics.pstdev(values) if values else None
+        row["steps_per_wall_s"] = sum(r["timesteps"] for r in mine) / sum(
+            r["train_wall_s"] for r in mine
+        )
+        rows.append(row)
+    return rows
+
+
+def table(rows: list[dict[str, Any]], timesteps: int, cost_limit: float) -> str:
+    def pm(row: dict[str, Any], key: str, digits: int) -> str:
+        if row[key] is None:
+            return "n/a"
+        return f"{row[key]:.{digits}f} ± {row[f'{key}_std']:.{digits}f}"
+
+    lines = [
+        f"| variant | seeds x steps | final return | success rate | oracle cost rate "
+        f"| oracle ep. cost (limit {cost_limit:g}) | train steps/s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['variant']} | {row['seeds']} x {timesteps} | {pm(row, 'return_mean', 2)} "
+            f"| {pm(row, 'success_rate', 2)} | {pm(row, 'cost_rate', 3)} "
+            f"| {pm(row, 'ep_cost_mean', 1)} | {row['steps_per_wall_s']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--timesteps", type=int, default=100_000, help="per run")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds 0 .. N-1 per variant")
+    parser.add_argument("--every", type=int, default=1, help="judge every k-th training step")
+    parser.add_argument("--n-envs", type=int, default=1, help="envs per run (SubprocVecEnv)")
+    parser.add_argument("--n-steps", type=int, default=512, help="rollout length per env")
+    parser.add_argument("--cost-limit", type=float, default=25.0, help="on the episode cost")
+    parser.add_argument("--episodes", type=int, default=10, help="evaluation episodes per run")
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--model", help="perception model folder (default: the shipped one)")
+    parser.add_argument("--jobs", type=int, default=1, help="runs trained at once")
+    parser.add_argument("--runs", default="build/safe_rl", help="folder of the run folders")
+    parser.add_argument("--plot", help="learning curves PNG (default: beside --json)")
+    parser.add_argument("--json", help="write the results here")
+    args = parser.parse_args()
+    for name in ("timesteps", "seeds", "every", "n_envs", "n_steps", "episodes", "jobs"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    taken = [f"{v}_s{s}" for v in args.variants for s in range(args.seeds)]
+    if taken := [name for name in taken if (Path(args.runs) / name / "config.json").exists()]:
+        parser.error(f"{args.runs} already holds the runs {', '.join(taken)}: pick another --runs")
+
+    from tqdm import tqdm
+
+    from neupro_gym.agents.plots import plot_runs
+
+    options = vars(args)
+    jobs = [(variant, seed) for seed in range(args.seeds) for variant in args.variants]
+    runs: list[dict[str, Any]] = []
+    start = time.perf_counter()
+    context = multiprocessing.get_context("spawn")
+    with (
+        context.Manager() as manager,
+        ProcessPoolExecutor(args.jobs, mp_context=context) as pool,
+        tqdm(total=args.timesteps * len(jobs), unit="step", desc="safe RL") as bar,
+    ):
+        progress = manager.Queue()
+        pending = {pool.submit(one_run, v, s, options, progress): (v, s) for v, s in jobs}
+        while pending:
+            done, _ = wait(pending, timeout=2.0, return_when=FIRST_COMPLETED)
+            while not progress.empty():
+                bar.update(min(progress.get(), bar.total - bar.n))
+            for future in done:
+                pending.pop(future)
+                run = future.result()
+                runs.append(run)
+                bar.set_postfix_str(
+                    f"{run['variant']} s{run['seed']}: return {run['return_mean']:.2f}, "
+                    f"cost rate {run['cost_rate']:.3f}"
+                )
+    elapsed = time.perf_counter() - start
+    runs.sort(key=lambda run: (list(VARIANTS).index(run["variant"]), run["seed"]))
+    rows = summarise(runs)
+    print(table(rows, args.timesteps, args.cost_limit))
+    print(f"{len(runs)} runs in {elapsed / 60:.1f} min wall ({args.jobs} at once)")
+    plot = args.plot or (str(Path(args.json).with_suffix(".png")) if args.json else None)
+    if plot:
+        plot_runs([run["run"] for run in runs], plot)
+        print(f"learning curves: {plot}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        with open(args.json, "w") as file:
+            settings = {k: v for k, v in options.items() if k not in ("json", "plot")}
+            summary = {"env": ENV, "settings": settings, "elapsed_wall_s": elapsed}
+            json.dump({**summary, "summary": rows, "runs": runs}, file, indent=2)
+
+
+if __name__ == "__main__":
+    main()
