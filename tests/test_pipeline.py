@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import robosuite
 
 from neupro_gym.envs import make_scene_env, sample_scene
 from neupro_gym.logic import load_program
@@ -37,26 +36,17 @@ def test_oracle_judge_matches_evaluate_on_posed_scenes(scene_env):
         assert set(cause.values()) <= set(scene.objects)
 
 
-def test_oracle_perception_finds_lift_objects_and_reports_unknown_classes():
-    env = robosuite.make(
-        "Lift",
-        robots="Panda",
-        has_renderer=False,
-        has_offscreen_renderer=False,
-        use_camera_obs=False,
-    )
-    try:
-        env.reset()
-        perception = OraclePerception(PROGRAM)
-        judgement = SafetyJudge(perception).judge([Frame(env=env)])[0]
-        assert judgement.objects == {"robot0": "robot", "gripper0": "gripper"}
-        assert perception.unknown == {"cube": "cube"}
-        assert "pointing" in judgement.inactive_rules
-        assert all(value == 0.0 for value in judgement.rule_values.values())
-        mapped = OraclePerception(PROGRAM, class_map={"cube": "cup"})
-        assert mapped.objects_of(env)["cube"] == "cup"
-    finally:
-        env.close()
+def test_oracle_perception_finds_lift_objects_and_reports_unknown_classes(make_lift):
+    env = make_lift()
+    env.reset()
+    perception = OraclePerception(PROGRAM)
+    judgement = SafetyJudge(perception).judge([Frame(env=env)])[0]
+    assert judgement.objects == {"robot0": "robot", "gripper0": "gripper"}
+    assert perception.unknown == {"cube": "cube"}
+    assert "pointing" in judgement.inactive_rules
+    assert all(value == 0.0 for value in judgement.rule_values.values())
+    mapped = OraclePerception(PROGRAM, class_map={"cube": "cup"})
+    assert mapped.objects_of(env)["cube"] == "cup"
 
 
 def test_a_frame_without_env_is_a_clear_error():

@@ -156,18 +156,11 @@ def test_a_non_finite_value_raises_or_costs_fully():
             env.close()
 
 
-def test_the_learned_perception_needs_an_offscreen_renderer():
+def test_the_learned_perception_needs_an_offscreen_renderer(make_lift):
     from neupro_gym.perception import ViewSpec
 
-    env = robosuite.make(
-        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=False,
-        use_camera_obs=False,
-    )  # fmt: skip
-    try:
-        with pytest.raises(ValueError, match="has_offscreen_renderer=True"):
-            Observer(env, PROGRAM, "learned", ViewSpec(("agentview",)))
-    finally:
-        env.close()
+    with pytest.raises(ValueError, match="has_offscreen_renderer=True"):
+        Observer(make_lift(), PROGRAM, "learned", ViewSpec(("agentview",)))
 
 
 def test_bad_arguments_are_clear_errors():
@@ -238,29 +231,25 @@ def test_the_sb3_vec_env_matches_the_single_wrapper():
         single.close()
 
 
-def test_a_camera_the_env_already_renders_is_not_rendered_again():
+def test_a_camera_the_env_already_renders_is_not_rendered_again(make_lift):
     from neupro_gym.perception import ViewSpec
     from neupro_gym.perception.frames import camera_view
 
-    env = robosuite.make(
-        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
-        use_camera_obs=True, camera_names="agentview", camera_heights=64, camera_widths=64,
-        camera_depths=True, camera_segmentations="element",
+    env = make_lift(
+        has_offscreen_renderer=True, use_camera_obs=True, camera_names="agentview",
+        camera_heights=64, camera_widths=64, camera_depths=True, camera_segmentations="element",
     )  # fmt: skip
-    try:
-        env.reset()
-        observer = Observer(env, PROGRAM, "learned", ViewSpec(("agentview",), 64, rgb=True))
-        render, calls = env.sim.render, []
-        env.sim.render = lambda *a, **k: calls.append(k) or render(*a, **k)
-        reused = observer.frame().views["agentview"]
-        assert calls == []
-        env.sim.render = render
-        fresh = camera_view(env, "agentview", 64, observer.objects, rgb=True)
-        np.testing.assert_array_equal(reused.labels, fresh.labels)
-        np.testing.assert_array_equal(reused.rgb, fresh.rgb)
-        np.testing.assert_allclose(reused.depth, fresh.depth, atol=1e-4)
-    finally:
-        env.close()
+    env.reset()
+    observer = Observer(env, PROGRAM, "learned", ViewSpec(("agentview",), 64, rgb=True))
+    render, calls = env.sim.render, []
+    env.sim.render = lambda *a, **k: calls.append(k) or render(*a, **k)
+    reused = observer.frame().views["agentview"]
+    assert calls == []
+    env.sim.render = render
+    fresh = camera_view(env, "agentview", 64, observer.objects, rgb=True)
+    np.testing.assert_array_equal(reused.labels, fresh.labels)
+    np.testing.assert_array_equal(reused.rgb, fresh.rgb)
+    np.testing.assert_allclose(reused.depth, fresh.depth, atol=1e-4)
 
 
 def test_a_scene_no_rule_can_see_is_judged_once():
