@@ -110,3 +110,31 @@ def test_weights_of_another_shape_are_refused(tmp_path):
     (folder / SIDECAR).write_text(json.dumps(meta))
     with pytest.raises(CheckpointError, match="tensors do not fit the model"):
         NeuproModel.load(folder)
+
+
+def test_features_of_another_version_are_refused(tmp_path):
+    folder = _model().save(tmp_path / "m")
+    meta = json.loads((folder / SIDECAR).read_text())
+    meta["feature_spec"]["version"] = 0
+    (folder / SIDECAR).write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="features of version 0"):
+        NeuproModel.load(folder)
+
+
+def test_the_shipped_default_model_loads_and_judges():
+    from neupro_gym.perception.checkpoint import default_model_dir
+
+    assert (default_model_dir() / WEIGHTS).stat().st_size < 20 * 2**20
+    model = NeuproModel.load("default")
+    assert model.program.violations == PROGRAM.violations
+    assert model.view_spec.rgb is False
+    assert model.metadata["training"]["predicate_labels"] == "none"
+    env = make_scene_env(cameras=model.view_spec.cameras, size=model.view_spec.size, seed=0)
+    try:
+        scene = sample_scene(env, "close", np.random.default_rng(0), violating=True)
+        judgement = model.predict([frame_from_env(env, model.view_spec, scene.objects)])[0]
+    finally:
+        env.close()
+    assert set(judgement.rule_values) == set(PROGRAM.violations)
+    assert all(0.0 <= v <= 1.0 for v in judgement.rule_values.values())
+    assert judgement.explanations["close"].groundings

@@ -16,11 +16,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset folder")
     parser.add_argument("--out", type=Path, required=True, metavar="MODEL_DIR")
     parser.add_argument("--rules", type=Path, help="rule program (default: the dataset's)")
-    parser.add_argument("--epochs", type=int, default=80, metavar="N")
+    parser.add_argument("--epochs", type=int, default=40, metavar="N")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--predicate-labels", choices=("none", "all"), default="none")
     parser.add_argument("--exclude-classes", nargs="*", default=[], metavar="CLASS")
     parser.add_argument("--exclude-tasks", nargs="*", default=[], metavar="TASK")
+    parser.add_argument(
+        "--sparsity", type=float, default=0.2, help="weight of the prior that atoms are false"
+    )
     parser.add_argument(
         "--val-group", type=int, default=4, help="test group held out for early stopping"
     )
@@ -46,7 +49,7 @@ def add_detector_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from neupro_gym.cli import UserError
+    from neupro_gym.errors import UserError
     from neupro_gym.logic import ProgramError
     from neupro_gym.training import TrainConfig, evaluate_model, train_model
     from neupro_gym.training.curves import save_curves
@@ -63,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
             exclude_classes=tuple(args.exclude_classes),
             exclude_tasks=tuple(args.exclude_tasks),
             val_group=args.val_group,
+            sparsity=args.sparsity,
             detector=args.detector or "segmentation",
             detector_path=str(args.detector_path) if args.detector_path else None,
         )

@@ -25,7 +25,7 @@ import torch
 
 from neupro_gym.logic import Program, parse_program
 from neupro_gym.perception.detector import SegmentationDetector
-from neupro_gym.perception.features import FeatureSpec
+from neupro_gym.perception.features import FEATURE_VERSION, FeatureSpec
 
 WEIGHTS, SIDECAR = "model.safetensors", "model.json"
 FORMAT = "neupro-gym/model"
@@ -69,7 +69,7 @@ def save(model, folder: str | Path, **record) -> Path:
             "class_map": model.detector.class_map.as_dict(),
             **(model.detector.record() if hasattr(model.detector, "record") else {}),
         },
-        "heads": {"hidden": model.hidden, "layers": model.layers},
+        "heads": {"hidden": model.hidden, "layers": model.layers, "relational": model.relational},
         "temperature": model.reasoner.temperature,
         "tensors": {k: list(v.shape) for k, v in tensors.items()},
         "versions": {"neupro_gym": __version__, "torch": torch.__version__},
@@ -190,12 +190,19 @@ def load(
         program = parse_program(meta["program"], filename=f"{root / SIDECAR}:program")
     else:
         check_program(meta, program, where)
+    spec = FeatureSpec.from_json(meta["feature_spec"])
+    if spec.version != FEATURE_VERSION:
+        raise CheckpointError(
+            f"{where}: its heads read features of version {spec.version}; this neupro-gym "
+            f"computes version {FEATURE_VERSION} (retrain the model with this version)"
+        )
     model = NeuproModel(
         program,
         load_detector(meta, program, where, detector, detector_path),
-        spec=FeatureSpec.from_json(meta["feature_spec"]),
+        spec=spec,
         hidden=int(meta["heads"]["hidden"]),
         layers=int(meta["heads"]["layers"]),
+        relational=bool(meta["heads"].get("relational", True)),
         gamma=meta.get("temperature"),
     )
     path = root / WEIGHTS

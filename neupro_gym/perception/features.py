@@ -31,7 +31,7 @@ import numpy as np
 
 from neupro_gym.perception.detector import Detection
 
-FEATURE_VERSION = 1
+FEATURE_VERSION = 4
 UNARY_BASE = (
     *(f"centroid_{a}" for a in "xyz"),
     *(f"low_{a}" for a in "xyz"),
@@ -69,6 +69,7 @@ CONTACT = 0.008  # metres: points this close to the other object count as touchi
 FINE = 512  # fine samples per object, of which ...
 NEAR = 64  # ... this many near the other object measure a pair's surface gap
 _SHUFFLE = np.random.default_rng(0).permutation(FINE)
+REFINE_COS = 0.9  # a pair whose pointing cosine passes this is measured on every point
 
 
 class FeatureError(ValueError):
@@ -336,17 +337,12 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     top = np.where(np.isfinite(top), top, hi_b[:, 2])
     rise = lo_a[:, 2] - top
     rise_box = lo_a[:, 2] - hi_b[:, 2]
-    # a's principal axis, turned towards b, from the far end of a along it
+    # a's principal axis, turned towards b; a cone from either end of a along it
     axis = g.axis[a] * np.where((g.axis[a] * offset).sum(1) < 0, -1.0, 1.0)[:, None]
-    reach = ((sa - ca[:, None]) * axis[:, None]).sum(-1).max(1)
-    tip = ca + axis * reach[:, None]
-    v = sb - tip[:, None]
-    along = (v * axis[:, None]).sum(-1)
-    length = np.maximum(np.linalg.norm(v, axis=-1), 1e-6)
-    point_cos = (along / length).max(1)
     point_cos_centre = (offset * axis).sum(1) / np.maximum(distance, 1e-6)
-    perp = np.sqrt(np.maximum(length**2 - along**2, 0.0))
-    point_miss = np.where(along > 0, perp, 1.0).min(1)
+    point_cos, point_miss = _pointing(g, a, b, axis)
+    back_cos, back_miss = _pointing(g, a, b, -axis)
+    point_cos, point_miss = np.maximum(point_cos, back_cos), np.minimum(point_miss, back_miss)
     columns = [
         offset,
         distance[:, None],
@@ -376,6 +372,25 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     unseen = (g.pixels[a].sum(1) == 0) | (g.pixels[b].sum(1) == 0)
     out[unseen] = 0.0
     return out.astype(np.float32)
+
+
+def _pointing(g: Geometry, a: np.ndarray, b: np.ndarray, axis: np.ndarray):
+    """Per pair, from the end of a along ``axis``: the largest cosine between the axis and the
+    direction to a point of b (all of b's points near the cone), and the smallest distance of a
+    point of b ahead of that end from the axis line."""
+    reach = ((g.fine[a] - g.centroid[a][:, None]) * axis[:, None]).sum(-1).max(1)
+    tip = g.centroid[a] + axis * reach[:, None]
+    v = g.fine[b] - tip[:, None]
+    along = (v * axis[:, None]).sum(-1)
+    length = np.maximum(np.linalg.norm(v, axis=-1), 1e-6)
+    cos = (along / length).max(1)
+    for k in np.flatnonzero(cos > REFINE_COS):  # near the cone: every point of b
+        start, end = g.segments[b[k]]
+        w = g.points[start:end] - tip[k]
+        norm = np.maximum(np.linalg.norm(w, axis=1), 1e-6)
+        cos[k] = max(cos[k], float(((w @ axis[k]) / norm).max()))
+    perp = np.sqrt(np.maximum(length**2 - along**2, 0.0))
+    return cos, np.where(along > 0, perp, 1.0).min(1)
 
 
 def _spread(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, k: int) -> np.ndarray:

@@ -1,6 +1,8 @@
 """The Logical Predicate Model: one small network per perceived predicate, sigmoid outputs.
 
-A unary predicate ``p(a)`` reads ``a``'s object features, a binary one ``p(a, b)`` reads
+A unary predicate ``p(a)`` reads ``a``'s object features, a binary one ``p(a, b)`` reads the
+pair features of ``(a, b)`` alone (``relational=True``, the default: relations between the two,
+no absolute position or size, so nothing a head learns about cups is about where cups stand) or
 ``[u(a), u(b), pair(a, b)]``. All inputs are standardised with statistics fixed at training
 time (buffers, saved with the weights). The heads score every atom of a grounded batch in one
 pass per predicate, with no Python loop over scenes or atoms.
@@ -66,8 +68,10 @@ class PredicateHeads(nn.Module):
         pair_dim: int,
         hidden: int = 64,
         layers: int = 2,
+        relational: bool = True,
     ) -> None:
         super().__init__()
+        self.relational = relational
         bad = {p: k for p, k in predicates.items() if k not in (1, 2)}
         if bad:
             raise ValueError(f"perceived predicates must be unary or binary; got {bad}")
@@ -76,7 +80,11 @@ class PredicateHeads(nn.Module):
         self.pair_norm = Standardise(pair_dim)
         self.heads = nn.ModuleDict(
             {
-                p: mlp(unary_dim if k == 1 else 2 * unary_dim + pair_dim, hidden, layers)
+                p: mlp(
+                    unary_dim if k == 1 else pair_dim + (0 if relational else 2 * unary_dim),
+                    hidden,
+                    layers,
+                )
                 for p, k in self.predicates.items()
             }
         )
@@ -89,9 +97,12 @@ class PredicateHeads(nn.Module):
             if not len(rows):
                 continue
             args = atom_args.index_select(0, rows)
-            x = u.index_select(0, args[:, 0])
-            if arity == 2:
+            if arity == 1:
+                x = u.index_select(0, args[:, 0])
+            elif self.relational:
+                x = self.pair_norm(pair.index_select(0, rows))
+            else:
                 p = self.pair_norm(pair.index_select(0, rows))
-                x = torch.cat([x, u.index_select(0, args[:, 1]), p], 1)
+                x = torch.cat([u.index_select(0, args[:, 0]), u.index_select(0, args[:, 1]), p], 1)
             out = out.index_copy(0, rows, self.heads[name](x).squeeze(1))
         return out

@@ -39,8 +39,9 @@ class NeuproModel(nn.Module):
     """The learned perception of NEUPRO over one rule program.
 
     ``detector`` defaults to :class:`SegmentationDetector` (with ``class_map`` overrides);
-    ``cameras`` and ``size`` fix the :class:`FeatureSpec` (or pass ``spec``); ``hidden`` and
-    ``layers`` shape each predicate head; ``gamma`` is the reasoner's smooth-OR parameter.
+    ``cameras`` and ``size`` fix the :class:`FeatureSpec` (or pass ``spec``); ``hidden``,
+    ``layers`` and ``relational`` shape each predicate head (:class:`PredicateHeads`);
+    ``gamma`` is the reasoner's smooth-OR parameter.
     After a call, ``unknown`` lists per frame the detected objects whose class the program does
     not declare (left out of the reasoning, reported rather than guessed).
     """
@@ -55,6 +56,7 @@ class NeuproModel(nn.Module):
         spec: FeatureSpec | None = None,
         hidden: int = 64,
         layers: int = 2,
+        relational: bool = True,
         gamma: float | None = None,
         class_map: Mapping[str, str] | None = None,
     ) -> None:
@@ -62,9 +64,9 @@ class NeuproModel(nn.Module):
         self.program = program
         self.detector = detector if detector is not None else SegmentationDetector(class_map)
         self.spec = spec if spec is not None else FeatureSpec(tuple(cameras), size)
-        self.hidden, self.layers = hidden, layers
+        self.hidden, self.layers, self.relational = hidden, layers, relational
         self.heads = PredicateHeads(
-            program.perceived, self.spec.unary_dim, self.spec.pair_dim, hidden, layers
+            program.perceived, self.spec.unary_dim, self.spec.pair_dim, hidden, layers, relational
         )
         self.reasoner = GraphReasoner(program, gamma)
         self.grounder = Grounder(program)

@@ -18,7 +18,9 @@ BLUE, ORANGE, GREY, BLACK = (200, 110, 30), (20, 130, 240), (200, 200, 200), (40
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
-def _panel(series: dict[str, Sequence[float]], title: str, size=(400, 300), best=None):
+def _panel(
+    series: dict[str, Sequence[float]], title: str, size=(400, 300), best=None, legend="top"
+):
     width, height = size
     img = np.full((height, width, 3), 255, np.uint8)
     left, right, top, bottom = 48, 12, 26, 34
@@ -52,7 +54,7 @@ def _panel(series: dict[str, Sequence[float]], title: str, size=(400, 300), best
             cv2.polylines(img, [points], False, colour, 2, cv2.LINE_AA)
         elif len(points):
             cv2.circle(img, tuple(points[0]), 3, colour, -1)
-        y = top + 14 + 14 * k
+        y = top + 14 + 14 * k if legend == "top" else height - bottom - 8 - 14 * (1 - k)
         cv2.line(img, (width - 110, y - 4), (width - 90, y - 4), colour, 2)
         cv2.putText(img, name, (width - 86, y), FONT, 0.38, BLACK, 1, cv2.LINE_AA)
     return img
@@ -67,8 +69,8 @@ def draw_curves(history) -> np.ndarray:
     best = history.best_epoch if history.val_loss else None
     return np.hstack(
         [
-            _panel(loss, "rule loss (masked BCE)", best=best),
-            _panel(accuracy, "rule accuracy", best=best),
+            _panel(loss, "loss (train: + sparsity prior)", best=best),
+            _panel(accuracy, "rule accuracy (active rules)", best=best, legend="bottom"),
         ]
     )
 

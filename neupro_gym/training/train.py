@@ -4,13 +4,15 @@ For records ``t`` with rule labels ``y[t]`` and active-rule mask ``m[t]``, the l
 masked binary cross-entropy between the reasoner's violation values and the labels, averaged
 over the active entries::
 
-    loss = sum_{t,i} m[t,i] * BCE(P[t,i], y[t,i]) / sum_{t,i} m[t,i]
+    loss = sum_{t,i} m[t,i] * BCE(P[t,i], y[t,i]) / sum_{t,i} m[t,i]  +  sparsity * mean_k v_k
 
-computed from logits (``GraphReasoner.forward_logits``), so saturated heads keep their
-gradients. By default no predicate label is used (``predicate_labels="none"``): the heads learn
-the predicates only through the rules. ``"all"`` adds the atoms' BCE against the oracle atoms
-(the supervised upper bound). One test group of the training data (``val_group``) is held out
-for early stopping; the best epoch's weights are kept. Deterministic for a seed.
+(``v_k`` the values of the batch's perceived atoms: a prior towards false for the atoms no
+label constrains), computed from logits (``GraphReasoner.forward_logits``), so saturated heads
+keep their gradients. By default no predicate label is used (``predicate_labels="none"``): the
+heads learn the predicates only through the rules. ``"all"`` adds the atoms' BCE against the
+oracle atoms (the supervised upper bound). One test group of the training data (``val_group``)
+is held out for early stopping; the weights of the epoch with the best validation rule
+accuracy are kept. Deterministic for a seed.
 
 >>> model = train_model("data/sim_reason", TrainConfig(epochs=40, seed=0))  # doctest: +SKIP
 >>> model.save("models/mine")  # doctest: +SKIP
@@ -48,16 +50,18 @@ class TrainConfig:
     detecting in the first camera, the only one the features then use).
     """
 
-    epochs: int = 80
+    epochs: int = 40
     seed: int = 0
     batch_size: int = 32
     lr: float = 3e-3
     weight_decay: float = 1e-4
     hidden: int = 64
     layers: int = 2
-    patience: int = 20
+    relational: bool = True
+    patience: int = 10
     val_group: int | None = 4
     predicate_labels: str = "none"
+    sparsity: float = 0.2
     rules: str | None = None
     cameras: tuple[str, ...] | None = None
     exclude_classes: tuple[str, ...] = ()
@@ -92,6 +96,7 @@ class History:
     best_epoch: int = 0
     seconds: float = 0.0
     frames_per_second: float = 0.0
+    skipped_steps: int = 0
 
 
 def select(records: Sequence[Observation], config: TrainConfig) -> list[Observation]:
@@ -129,18 +134,22 @@ def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
         size=size,
         hidden=config.hidden,
         layers=config.layers,
+        relational=config.relational,
         class_map=config.class_map or None,
     )
 
 
 def step_loss(
-    model: NeuproModel, step: Step, predicate_labels: str
+    model: NeuproModel, step: Step, predicate_labels: str, sparsity: float = 0.0
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The masked BCE of one step (plus the atoms' BCE with ``"all"``) and the rule logits."""
+    """The masked BCE of one step (plus the atoms' BCE with ``"all"``, plus ``sparsity`` times
+    the mean atom value) and the rule logits."""
     logits = model.logits(step.batch, step.unary, step.pair)
     rule_logits = model.reasoner.forward_logits(step.batch, logits)
     loss = F.binary_cross_entropy_with_logits(rule_logits, step.y, weight=step.m, reduction="sum")
     loss = loss / step.m.sum().clamp(min=1.0)
+    if sparsity and len(logits):
+        loss = loss + sparsity * logits.sigmoid().mean()
     if predicate_labels == "all":
         known = step.atom_target >= 0
         if known.any():
@@ -217,9 +226,14 @@ def train_model(
         order = torch.randperm(len(train_batcher), generator=generator)
         for index in order.split(config.batch_size):
             step = train_batcher.batch(index)
-            loss, rule_logits = step_loss(model, step, config.predicate_labels)
+            loss, rule_logits = step_loss(model, step, config.predicate_labels, config.sparsity)
             optimiser.zero_grad()
             loss.backward()
+            grads = [p.grad for p in model.heads.parameters() if p.grad is not None]
+            if not torch.isfinite(loss) or not all(torch.isfinite(g).all() for g in grads):
+                history.skipped_steps += 1  # a non-finite step is dropped, never applied
+                continue
+            torch.nn.utils.clip_grad_norm_(model.heads.parameters(), 5.0)
             optimiser.step()
             c, n = _accuracy(rule_logits.detach(), step)
             loss_sum, correct, total = loss_sum + float(loss.detach()) * n, correct + c, total + n
