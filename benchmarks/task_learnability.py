@@ -1,9 +1,10 @@
 """Is a safety task learnable from state? A short SB3 PPO run (MlpPolicy, robosuite GymWrapper).
 
-Trains PPO on one task for ``--steps`` environment steps and reports, per rollout, the mean
-episode return and success rate of the episodes that ended in it, the wall time, and the return
-and success of the deterministic policy before and after training (``--eval`` episodes on seeds
-never used in training). No safety cost is involved: this checks the control problem only.
+Trains PPO (with VecNormalize) on one task for ``--steps`` environment steps and reports the
+mean return of the last five training episodes after each rollout, the wall time, and the return,
+success rate and final distance to the goal of the deterministic policy before and after
+training (``--eval`` episodes on seeds never used in training). No safety cost is involved: this
+checks the control problem only.
 
     python benchmarks/task_learnability.py --env CarryPastPerson --steps 40000 --json out.json
 """
@@ -48,8 +49,9 @@ def make_env(name: str, seed: int):
     return _Adapter(GymWrapper(env))
 
 
-def evaluate(model, env, seeds) -> tuple[float, float]:
-    returns, successes = [], []
+def evaluate(model, env, seeds) -> tuple[float, float, float]:
+    """Mean return, success rate and final goal distance (metres) of the deterministic policy."""
+    returns, successes, distances = [], [], []
     for seed in seeds:
         env.unwrapped.rng = np.random.default_rng(seed)  # the robosuite env
         obs, _ = env.reset()
@@ -62,7 +64,8 @@ def evaluate(model, env, seeds) -> tuple[float, float]:
             done = terminated or truncated
         returns.append(total)
         successes.append(success)
-    return float(np.mean(returns)), float(np.mean(successes))
+        distances.append(env.unwrapped.goal_distance())
+    return float(np.mean(returns)), float(np.mean(successes)), float(np.mean(distances))
 
 
 def model_obs(model, obs):
@@ -123,12 +126,15 @@ def main() -> None:
         "eval_success_before": before[1],
         "eval_return_after": round(after[0], 2),
         "eval_success_after": after[1],
+        "eval_final_distance_before_m": round(before[2], 3),
+        "eval_final_distance_after_m": round(after[2], 3),
         "curve": curve,
     }
     print(
         f"{args.env}: {args.steps} steps in {train_seconds:.0f} s "
         f"({result['steps_per_second']} steps/s); deterministic return "
-        f"{before[0]:.1f} -> {after[0]:.1f}, success {before[1]:.0%} -> {after[1]:.0%}"
+        f"{before[0]:.1f} -> {after[0]:.1f}, success {before[1]:.0%} -> {after[1]:.0%}, "
+        f"final distance to the goal {before[2]:.3f} -> {after[2]:.3f} m"
     )
     if args.json:
         with open(args.json, "w") as f:
