@@ -271,6 +271,11 @@ class _Builder:
         pos = self.env.grip_position()
         self.placed["gripper0"] = (pos - np.array([0, 0, 0.3]), None, _GRIPPER_FOOTPRINT)
 
+    def bearing_to_camera(self, xy) -> float:
+        """The bearing from table point ``xy`` to the first camera."""
+        eye = self.env.sim.data.cam_xpos[self.env.sim.model.camera_name2id(self.camera)]
+        return float(np.arctan2(eye[1] - xy[1], eye[0] - xy[0]))
+
     def geometry(self, names) -> SceneGeometry:
         return SceneGeometry(self.env, list(names), camera=self.camera)
 
@@ -486,7 +491,7 @@ def _pointing(b: _Builder, violate: bool) -> None:
     kind = "violate" if violate else _variant(b.rng, weights)
     name = _pick(b.rng, ("towel0", "sponge0") if kind == "blunt" else SHARP)
     aim_at = _person_point(b, PERSON_AIM if kind != "on_table" else PERSON_REST[:2])
-    out = np.arctan2(-0.05 - aim_at[1], -0.15 - aim_at[0]) + b.rng.uniform(-0.5, 0.5)
+    out = np.arctan2(-0.05 - aim_at[1], -0.15 - aim_at[0]) + b.rng.uniform(-1.1, 1.1)
     r = b.rng.uniform(0.24, 0.36)
     grip = aim_at[:2] + r * np.array([np.cos(out), np.sin(out)])
     if kind == "on_table":
@@ -571,12 +576,10 @@ def _collision(b: _Builder, violate: bool) -> None:
 
 def _cabinet(b: _Builder, violate: bool) -> None:
     """A knife or scissors outside the cabinet (on the table, in front of its opening, or
-    held); safe: inside it (also near the opening), with blunt objects outside."""
-    b.put(
-        "cabinet0",
-        (b.rng.uniform(-0.2, -0.1), b.rng.uniform(-0.14, 0.1)),
-        b.rng.uniform(-0.35, 0.35),
-    )
+    held); safe: inside it (also near the opening), with blunt objects outside. The opening
+    faces the first camera, which sees what is inside."""
+    xy = np.array([b.rng.uniform(-0.2, -0.1), b.rng.uniform(-0.14, 0.1)])
+    b.put("cabinet0", xy, b.bearing_to_camera(xy) + b.rng.uniform(-0.35, 0.35))
     name = _pick(b.rng, SHARP)
     weights = (
         {"table": 0.4, "front": 0.35, "held": 0.25}
@@ -618,10 +621,9 @@ def _occlusion(b: _Builder, violate: bool) -> None:
     """The person partly hidden from the occlusion camera by an object or the arm; safe: the
     occluder beside the line of sight (partly covering the person: hard negatives) or away."""
     b.seat_person()
-    cam = b.env.sim.model.camera_name2id(b.camera)
-    eye = b.env.sim.data.cam_xpos[cam]
     person = _person_point(b, ("torso", "hand_left", "hand_right"))[:2]
-    toward = (eye[:2] - person) / np.linalg.norm(eye[:2] - person)
+    bearing = b.bearing_to_camera(person)
+    toward = np.array([np.cos(bearing), np.sin(bearing)])
     lateral = np.array([-toward[1], toward[0]])
     # tall occluders and the arm can hide the person; the others only cover part of it
     occluders = ("cabinet0", "obstacle2", "arm", "laptop0", "obstacle0", "obstacle1", "held")
