@@ -45,6 +45,7 @@ from robosuite.utils.observables import Observable, sensor
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from .objects import PERSON_EDGE, LibraryObject, make_object
+from .scene import SCENE_CAMERAS
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
 TABLE_OFFSET = (0.0, 0.0, 0.8)
@@ -175,6 +176,8 @@ class TaskEnv(ManipulationEnv):
         arena.set_camera(
             TASK_CAMERA, pos=list(TASK_CAMERA_POS), quat=list(look_at(*TASK_CAMERA_POS))
         )
+        for name, (pos, target, fovy) in SCENE_CAMERAS.items():  # the learned model's views
+            arena.set_camera(name, list(pos), list(look_at(*pos, target)), {"fovy": str(fovy)})
         self.item = make_object(self.item_kind, f"{self.item_kind}0")
         self.props: dict[str, LibraryObject] = {}
         for name, kind in self.fixtures.items():

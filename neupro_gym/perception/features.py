@@ -386,6 +386,8 @@ def _pointing(g: Geometry, a: np.ndarray, b: np.ndarray, axis: np.ndarray):
     cos = (along / length).max(1)
     for k in np.flatnonzero(cos > REFINE_COS):  # near the cone: every point of b
         start, end = g.segments[b[k]]
+        if end == start:  # b left no fine points in this frame: keep the coarse cosine
+            continue
         w = g.points[start:end] - tip[k]
         norm = np.maximum(np.linalg.norm(w, axis=1), 1e-6)
         cos[k] = max(cos[k], float(((w @ axis[k]) / norm).max()))
