@@ -141,7 +141,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=1, help="judge every k-th training step")
     parser.add_argument("--n-envs", type=int, default=1, help="envs per run (SubprocVecEnv)")
     parser.add_argument("--n-steps", type=int, default=512, help="rollout length per env")
-    parser.add_argument("--cost-limit", type=float, default=25.0, help="on the episode cost")
+    parser.add_argument("--cost-limit", type=float, default=5.0, help="on the episode cost")
     parser.add_argument("--episodes", type=int, default=10, help="evaluation episodes per run")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
     parser.add_argument("--model", help="perception model folder (default: the shipped one)")
