@@ -43,7 +43,7 @@ class Step:
 
 class Batcher:
     """Assembles :class:`Step` s of ``records`` from their cached feature ``table``, where
-    record ``i`` is row ``rows[i]`` of the table (default: the table holds exactly them)."""
+    record ``i`` is row ``rows[i]`` of the table (default: found by id)."""
 
     def __init__(
         self,
@@ -52,7 +52,12 @@ class Batcher:
         table: FeatureTable,
         rows: Sequence[int] | None = None,
     ) -> None:
-        rows = list(range(len(records))) if rows is None else list(rows)
+        if rows is None:
+            where = {ident: i for i, ident in enumerate(table.ids)}
+            if missing := [r.id for r in records if r.id not in where]:
+                raise ValueError(f"record {missing[0]!r} has no row in the feature table")
+            rows = [where[r.id] for r in records]
+        rows = list(rows)
         if [table.ids[i] for i in rows] != [r.id for r in records]:
             raise ValueError("the feature table was computed for other records")
         self.model, self.records, self.table = model, list(records), table

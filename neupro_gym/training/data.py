@@ -161,11 +161,17 @@ def compute_features(
 def feature_table(
     dataset: Dataset, model, records: list[Observation] | None = None, progress: bool = True
 ) -> FeatureTable:
-    """The features of ``records`` (default: all), from the dataset's cache when it is
-    current; computed and cached otherwise (a read-only dataset is simply not cached)."""
+    """The features of every record of ``dataset``, from its cache when current; computed and
+    cached otherwise (a read-only dataset is simply not cached). One table serves every subset
+    (split) of the dataset: a :class:`~neupro_gym.training.batches.Batcher` finds ``records``
+    in it by id, so each must be a record of the dataset."""
     from safetensors.torch import load_file, save_file
 
-    records = dataset.records if records is None else records
+    if records is not None:
+        known = {r.id for r in dataset.records}
+        if missing := [r.id for r in records if r.id not in known]:
+            raise DataError(f"{dataset.folder}: record {missing[0]!r} is not in this dataset")
+    records = dataset.records
     tag = getattr(model.detector, "cache_tag", model.detector.name)
     path = dataset.folder / CACHE_DIR / f"{tag}-{_digest(records, model.spec)}"
     path = path.with_suffix(".safetensors")

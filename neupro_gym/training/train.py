@@ -205,8 +205,8 @@ def train_model(
     if not train:
         raise ValueError("no training records left after the exclusions and the validation group")
     table = feature_table(dataset, model, train + val, progress=progress)
-    train_batcher = Batcher(model, train, table, range(len(train)))
-    val_batcher = Batcher(model, val, table, range(len(train), len(chosen))) if val else None
+    train_batcher = Batcher(model, train, table)
+    val_batcher = Batcher(model, val, table) if val else None
     everything = train_batcher.batch(torch.arange(len(train)))
     binary = everything.batch.atom_args[:, -1] >= 0
     model.heads.unary_norm.fit(everything.unary)
