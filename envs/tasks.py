@@ -45,6 +45,7 @@ from robosuite.utils.observables import Observable, sensor
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from .objects import PERSON_EDGE, LibraryObject, make_object
+from .rendering import _make_current
 from .scene import SCENE_CAMERAS
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
@@ -165,6 +166,13 @@ class TaskEnv(ManipulationEnv):
             camera_widths=camera_widths,
             **kwargs,
         )
+
+    def close(self) -> None:
+        """Free the simulator with its own GL context current, so closing this env does not
+        destroy the frame buffers of another env in the process."""
+        if getattr(self, "sim", None) is not None:
+            _make_current(self.sim)
+        super().close()
 
     # --- model ------------------------------------------------------------------------------
     def _load_model(self):
