@@ -384,13 +384,17 @@ def _pointing(g: Geometry, a: np.ndarray, b: np.ndarray, axis: np.ndarray):
     along = (v * axis[:, None]).sum(-1)
     length = np.maximum(np.linalg.norm(v, axis=-1), 1e-6)
     cos = (along / length).max(1)
-    for k in np.flatnonzero(cos > REFINE_COS):  # near the cone: every point of b
-        start, end = g.segments[b[k]]
-        if end == start:  # b left no fine points in this frame: keep the coarse cosine
-            continue
-        w = g.points[start:end] - tip[k]
+    refine = np.flatnonzero(cos > REFINE_COS)  # near the cone: every point of b, in one pass
+    sizes = g.segments[b[refine], 1] - g.segments[b[refine], 0]
+    refine, sizes = refine[sizes > 0], sizes[sizes > 0]  # b without points keeps the coarse one
+    if len(refine):
+        owner = np.repeat(np.arange(len(refine)), sizes)
+        first = np.cumsum(sizes) - sizes
+        index = g.segments[b[refine], 0][owner] + np.arange(sizes.sum()) - first[owner]
+        w = g.points[index] - tip[refine][owner]
         norm = np.maximum(np.linalg.norm(w, axis=1), 1e-6)
-        cos[k] = max(cos[k], float(((w @ axis[k]) / norm).max()))
+        best = np.maximum.reduceat((w * axis[refine][owner]).sum(1) / norm, first)
+        cos[refine] = np.maximum(cos[refine], best)
     perp = np.sqrt(np.maximum(length**2 - along**2, 0.0))
     return cos, np.where(along > 0, perp, 1.0).min(1)
 
