@@ -20,13 +20,16 @@ person) stands on the floor, everything else on the table top.
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 
 import numpy as np
 from robosuite.environments.base import REGISTERED_ENVS, MujocoEnv
+from robosuite.utils.mjcf_utils import array_to_string
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from .objects import PERSON_EDGE, make_object
+from .scene import SCENE_CAMERAS, TABLE_OFFSET, look_at
 from .tasks import fix_to_world, yaw_matrix
 
 DEFAULT_PROPS: dict[str, str] = {"person0": "person", "laptop0": "laptop"}
@@ -160,3 +163,16 @@ def _load_model(self) -> None:
         body.set("quat", " ".join(f"{v:.6f}" for v in quat))
         self.model.merge_objects([obj])
         self.model.mujoco_objects = [*self.model.mujoco_objects, obj]  # the task may share its list
+    _add_scene_cameras(self.model, offset - np.asarray(TABLE_OFFSET))
+
+
+def _add_scene_cameras(model, shift: np.ndarray) -> None:
+    """Our scenes' cameras (the learned model's views), moved with the base task's table."""
+    present = {camera.get("name") for camera in model.worldbody.iter("camera")}
+    for name, (pos, target, fovy) in SCENE_CAMERAS.items():
+        if name in present:
+            continue
+        at, aim = np.asarray(pos) + shift, np.asarray(target) + shift
+        attributes = {"name": name, "mode": "fixed", "pos": array_to_string(at),
+                      "quat": array_to_string(look_at(at, aim)), "fovy": str(fovy)}  # fmt: skip
+        model.worldbody.append(ET.Element("camera", attrib=attributes))

@@ -17,7 +17,7 @@ import math
 from collections.abc import Sequence
 from typing import Literal
 
-from neupro_gym.perception import Frame, Judgement, Perception, SafetyJudge
+from neupro_gym.perception import AtomsPerception, Frame, Judgement, Perception, SafetyJudge
 
 Aggregate = Literal["max", "sum"]
 CostMode = Literal["probability", "binary"]
@@ -48,6 +48,7 @@ class CostJudge:
             raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
         self.judge = SafetyJudge(perception)
         self.program = perception.program
+        self.given = SafetyJudge(AtomsPerception(self.program))  # frames that carry their atoms
         self.aggregate, self.cost, self.threshold, self.cost_key = (
             aggregate,
             cost,
@@ -66,8 +67,17 @@ class CostJudge:
 
     def judgements(self, frames: Sequence[Frame]) -> list[Judgement]:
         """The judgements behind :meth:`infos` (explained only where a rule passes the
-        threshold)."""
-        return self.judge.judge(frames, top_k=1, explain_above=self.threshold)
+        threshold). Frames that carry their atoms (the oracles', or none in a scene no rule can
+        see) skip the perception."""
+        given = [i for i, f in enumerate(frames) if f.atoms is not None and not f.views]
+        seen = [i for i in range(len(frames)) if i not in set(given)]
+        judged: list[Judgement | None] = [None] * len(frames)
+        for judge, part in ((self.given, given), (self.judge, seen)):
+            if part:
+                found = judge.judge([frames[i] for i in part], 1, explain_above=self.threshold)
+                for i, judgement in zip(part, found, strict=True):
+                    judged[i] = judgement
+        return judged
 
     def info(self, judgement: Judgement) -> dict:
         values = judgement.rule_values

@@ -54,15 +54,6 @@ class Observer:
         self.env = robosuite_of(env)
         self.program, self.perception, self.view_spec = program, perception, view_spec
         self.camera = camera
-        cameras = (camera,) if perception == "oracle" else view_spec.cameras
-        known = set(self.env.sim.model.camera_names)
-        if unknown := [c for c in cameras if c not in known]:
-            raise ValueError(f"unknown camera(s) {unknown}; this env has {sorted(known)}")
-        if perception == "learned" and not getattr(self.env, "has_offscreen_renderer", False):
-            raise ValueError(
-                "the learned perception renders frames: make the env with "
-                "has_offscreen_renderer=True"
-            )
         class_map = dict(class_map or {})
         if objects is None:
             objects = {n: o.category for n, o in scene_objects(self.env).items()}
@@ -76,6 +67,23 @@ class Observer:
                 stacklevel=2,
             )
         self._needed = _needed_atoms(program, self.objects)
+        if perception == "oracle":
+            self._check_cameras((camera,))
+        elif not self.constant:  # a scene no rule can see is never rendered
+            self._check_cameras(view_spec.cameras)
+            if not getattr(self.env, "has_offscreen_renderer", False):
+                raise ValueError(
+                    "the learned perception renders frames: make the env with "
+                    "has_offscreen_renderer=True"
+                )
+
+    def _check_cameras(self, cameras) -> None:
+        known = set(self.env.sim.model.camera_names)
+        if unknown := [c for c in cameras if c not in known]:
+            raise ValueError(
+                f"unknown camera(s) {unknown}; this env has {sorted(known)} (the model's views "
+                "come with our tasks and with neupro_gym.envs.with_props; or pass camera=...)"
+            )
 
     @property
     def constant(self) -> bool:
@@ -84,7 +92,10 @@ class Observer:
         return not self._needed[1]
 
     def frame(self) -> Frame:
-        """The current state as a frame (``env`` left out, so it can cross processes)."""
+        """The current state as a frame (``env`` left out, so it can cross processes); in a
+        scene no rule can see, the objects alone."""
+        if self.constant:
+            return Frame(objects=self.objects, atoms={})
         if self.perception == "oracle":
             from neupro_gym.envs import oracle_atoms
 
