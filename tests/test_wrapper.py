@@ -159,8 +159,10 @@ def test_a_non_finite_value_raises_or_costs_fully():
 def test_the_learned_perception_needs_an_offscreen_renderer(make_lift):
     from neupro_gym.perception import ViewSpec
 
+    env = make_lift()
     with pytest.raises(ValueError, match="has_offscreen_renderer=True"):
-        Observer(make_lift(), PROGRAM, "learned", ViewSpec(("agentview",)))
+        Observer(env, PROGRAM, "learned", ViewSpec(("agentview",)), {"cube": "person"})
+    Observer(env, PROGRAM, "learned", ViewSpec(("agentview",)))  # nothing to see: no renders
 
 
 def test_bad_arguments_are_clear_errors():
@@ -240,7 +242,8 @@ def test_a_camera_the_env_already_renders_is_not_rendered_again(make_lift):
         camera_heights=64, camera_widths=64, camera_depths=True, camera_segmentations="element",
     )  # fmt: skip
     env.reset()
-    observer = Observer(env, PROGRAM, "learned", ViewSpec(("agentview",), 64, rgb=True))
+    spec = ViewSpec(("agentview",), 64, rgb=True)
+    observer = Observer(env, PROGRAM, "learned", spec, class_map={"cube": "person"})
     render, calls = env.sim.render, []
     env.sim.render = lambda *a, **k: calls.append(k) or render(*a, **k)
     reused = observer.frame().views["agentview"]
