@@ -22,6 +22,11 @@ epoch), test on group ``g``. Every table gives the mean and standard deviation o
 
     python benchmarks/judgement.py --data DIR [--groups 0,1,2,3,4] [--json out.json]
     python benchmarks/judgement.py --data DIR --quick     # a smoke run: one group, few epochs
+    python benchmarks/judgement.py --merge A.json B.json  # runs over other groups, one table
+
+Every model gets NEUPRO's epoch budget and stopping rule (``TrainConfig``'s ``epochs`` and
+``patience``, or ``--epochs``); the black box's input size and learning rates are options.
+An ablation whose ``TrainConfig`` field does not exist (``rgb``, ``softor``) is left empty.
 """
 
 from __future__ import annotations
