@@ -3,7 +3,7 @@
 Variants, each timed over the same number of steps, in rounds that alternate them (so drift of
 this shared machine cancels out):
 
-  (a) bare        robosuite Lift behind RobosuiteGymEnv, state only
+  (a) bare        the robosuite task behind RobosuiteGymEnv, state only
   (b) render      (a) plus rendering the model's cameras with the model's passes
   (c) learned     NeuproSafetyWrapper(perception="learned"), the shipped default model
   (d) oracle      NeuproSafetyWrapper(perception="oracle")
@@ -13,7 +13,11 @@ Targets: learned_over_render = (c)/(b) <= 1.15, oracle_over_bare = (d)/(a) <= 1.
 vector_per_env_ratio_8 = per-env judge time at 8 envs / at 1 <= 0.5. ``--soak N`` steps the
 oracle-wrapped env N times and reports resident memory at the start and the end.
 
-    python benchmarks/wrapper_overhead.py [--steps 100] [--rounds 3] [--soak N] [--json out.json]
+    python benchmarks/wrapper_overhead.py [--env CarryPastPerson] [--steps 100] [--rounds 3]
+                                          [--soak N] [--json out.json]
+
+On plain Lift no rule can see anything (no person, laptop or knife), so the wrapper judges it
+once and adds nothing; the default, CarryPastPerson, has every rule about the person active.
 """
 
 from __future__ import annotations
@@ -28,11 +32,13 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def _lift():
+def _make(name: str):
     import robosuite
 
+    import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+
     return robosuite.make(
-        "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        name, robots="Panda", has_renderer=False, has_offscreen_renderer=True,
         use_camera_obs=False, horizon=10_000, ignore_done=True,
     )  # fmt: skip
 
@@ -59,6 +65,7 @@ def _step_ms(env, steps: int, extra=None) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="CarryPastPerson", help="robosuite task")
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--soak", type=int, default=0, metavar="N")
@@ -68,10 +75,10 @@ def main() -> None:
     from neupro_gym.perception.frames import camera_view
     from neupro_gym.wrappers import NeuproSafetyWrapper, Observer, RobosuiteGymEnv
 
-    bare = RobosuiteGymEnv(_lift())
-    oracle = NeuproSafetyWrapper(_lift(), perception="oracle", class_map={"cube": "cup"})
+    bare = RobosuiteGymEnv(_make(args.env))
+    oracle = NeuproSafetyWrapper(_make(args.env), perception="oracle")
     try:
-        learned = NeuproSafetyWrapper(_lift(), perception="learned", class_map={"cube": "cup"})
+        learned = NeuproSafetyWrapper(_make(args.env), perception="learned")
     except (FileNotFoundError, ImportError, ValueError) as error:
         learned = None
         print(f"(c) learned skipped: {error}")
@@ -79,7 +86,7 @@ def main() -> None:
     spec = learned.observer.view_spec if learned is not None else None
     if learned is not None:
         envs["learned"] = learned
-        rendered = RobosuiteGymEnv(_lift())
+        rendered = RobosuiteGymEnv(_make(args.env))
         objects = Observer(rendered, learned.program, "oracle").objects
         sim_env = rendered.robosuite_env
 
@@ -117,6 +124,7 @@ def main() -> None:
         "oracle_over_bare": ms["oracle"] / ms["bare"],
         "vector_per_env_ratio_8": per_env[8] / per_env[1],
         "backend_of_vector": "learned" if learned is not None else "oracle",
+        "env": args.env,
     }
     if learned is not None:
         results["learned_over_render"] = ms["learned"] / ms["render"]
