@@ -170,6 +170,8 @@ def test_bad_arguments_are_clear_errors():
         NeuproSafetyWrapper(lift(), perception="oracle", camera="nowhere")
     with pytest.raises(ValueError, match="aggregate"):
         NeuproSafetyWrapper(lift(), perception="oracle", aggregate="mean")
+    with pytest.raises(ValueError, match="trained on the views"):
+        NeuproSafetyWrapper(lift(), perception="learned", camera="frontview")
     with pytest.raises(FileNotFoundError, match="no rule file"):
         NeuproSafetyWrapper(lift(), perception="oracle", rules="missing.pl")
 

@@ -68,8 +68,9 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
     on one. ``perception``: ``"learned"`` renders the model's views and runs ``model`` (a model
     folder; None: the shipped default); ``"oracle"`` evaluates the same rules on simulator
     atoms, no rendering. ``rules``: a path, program text or None (the shipped program; a
-    learned model brings its own). ``camera``/``image_size`` override the model's views (the
-    oracle judges view-dependent predicates from ``camera``). ``aggregate``: ``"max"`` or
+    learned model brings its own). ``camera``: the view the oracle judges view-dependent
+    predicates (``occluded``) from; a learned model reads the views it was trained on, and
+    ``camera``/``image_size`` can only name those. ``aggregate``: ``"max"`` or
     ``"sum"`` over rules; ``cost``: ``"probability"`` (the rule value) or ``"binary"`` (1.0
     once it passes ``threshold``). ``every``: judge every k-th step and hold the last costs in
     between. ``on_error``: ``"raise"`` or ``"unsafe"`` (full cost, the error in
@@ -169,8 +170,6 @@ def perception_backend(
     detector_path: str | Path | None = None,
 ):
     """The perception behind the wrapper and the views it needs (None for the oracle)."""
-    from dataclasses import replace
-
     from neupro_gym.perception import AtomsPerception
 
     if perception == "oracle":
@@ -186,8 +185,13 @@ def perception_backend(
         model if model is not None else "default", program=program, detector_path=detector_path
     )
     spec = learned.view_spec
-    if camera is not None:
-        spec = replace(spec, cameras=(camera,) if isinstance(camera, str) else tuple(camera))
-    if image_size is not None:
-        spec = replace(spec, size=int(image_size))
+    cameras = None if camera is None else ((camera,) if isinstance(camera, str) else tuple(camera))
+    if (cameras is not None and cameras != spec.cameras) or (
+        image_size is not None and int(image_size) != spec.size
+    ):
+        raise ValueError(
+            f"the model was trained on the views {', '.join(spec.cameras)} at {spec.size} px "
+            f"and reads only those (asked for camera={camera!r}, image_size={image_size!r}); "
+            "train a model on other views, or leave camera and image_size out"
+        )
     return learned, spec
