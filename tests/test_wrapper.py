@@ -267,3 +267,28 @@ def test_a_scene_no_rule_can_see_is_judged_once():
         assert info["cost"] == 0.0 and set(info["inactive_rules"]) == set(PROGRAM.violations)
     finally:
         env.close()
+
+
+@pytest.mark.slow
+def test_the_learned_and_oracle_backends_agree_on_clear_cut_scenes():
+    from neupro_gym.perception.model import NeuproModel
+
+    model = NeuproModel.load("default")
+    env = make_scene_env(size=model.view_spec.size, seed=0)
+    try:
+        learned, oracle = CostJudge(model), CostJudge(AtomsPerception(model.program))
+        rng = np.random.default_rng(4242)
+        # sampled safe "close" scenes are hard negatives, 15 mm past the threshold: not clear-cut
+        cases = [("cabinet", True), ("cabinet", False), ("near", True), ("near", False),
+                 ("close", True), ("sharp_close_person", True)]  # fmt: skip
+        for task, violating in cases:
+            scene = sample_scene(env, task, rng, violating=violating)
+            seen = Observer(env, model.program, "learned", model.view_spec,
+                            objects=scene.objects)  # fmt: skip
+            truth = Observer(env, model.program, "oracle", objects=scene.objects)
+            by_model = learned.infos([seen.frame()])[0]["rule_costs"][task]
+            by_oracle = oracle.infos([truth.frame()])[0]["rule_costs"][task]
+            assert by_oracle == float(violating)
+            assert (by_model >= 0.5) == violating, (task, violating, by_model)
+    finally:
+        env.close()
