@@ -356,7 +356,7 @@ class GroundingDinoDetector:
         query = probs.max(-1).values
         per_class = torch.stack([probs[..., a:b].max(-1).values for a, b in self.spans], -1)
         score, label = per_class.max(-1)
-        passes = (query >= self.box_threshold) & (score >= self.text_threshold)
+        passes = (query > self.box_threshold) & (score > self.text_threshold)
         score = torch.where(passes, score, torch.full_like(score, -1.0))
         return score, label, out.last_hidden_state.float().cpu(), out.pred_boxes.float().cpu()
 
