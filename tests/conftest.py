@@ -30,3 +30,15 @@ def make_lift():
     yield make
     for env in made:
         env.close()
+
+
+@pytest.fixture(scope="module")
+def rendered_lift():
+    """One reset Lift with an off-screen renderer per test module, closed after it."""
+    import robosuite
+
+    env = robosuite.make("Lift", robots="Panda", has_renderer=False,
+                         has_offscreen_renderer=True, use_camera_obs=False)  # fmt: skip
+    env.reset()
+    yield env
+    env.close()

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import robosuite
 import torch
 
 from neupro_gym.envs import make_scene_env, sample_scene
@@ -36,17 +35,8 @@ def scene_env():
 
 
 @pytest.fixture(scope="module")
-def lift_env():
-    env = robosuite.make(
-        "Lift",
-        robots="Panda",
-        has_renderer=False,
-        has_offscreen_renderer=True,
-        use_camera_obs=False,
-    )
-    env.reset()
-    yield env
-    env.close()
+def lift_env(rendered_lift):
+    return rendered_lift
 
 
 def _projected_box(view: CameraView, low: np.ndarray, high: np.ndarray) -> np.ndarray:

@@ -8,17 +8,8 @@ from neupro_gym.envs.rendering import bounding_boxes, instance_segmentation, ren
 
 
 @pytest.fixture(scope="module")
-def lift():
-    env = robosuite.make(
-        "Lift",
-        robots="Panda",
-        has_renderer=False,
-        has_offscreen_renderer=True,
-        use_camera_obs=False,
-    )
-    env.reset()
-    yield env
-    env.close()
+def lift(rendered_lift):
+    return rendered_lift
 
 
 def test_lift_frame_has_rgb_depth_and_the_cube_in_the_segmentation(lift):
