@@ -60,6 +60,25 @@ def look_at(pos, target) -> np.ndarray:
 SCENE_CAMERAS = {"tableview": ((0.05, -0.85, 1.65), (-0.1, 0.12, 0.9), 47.0)}
 
 
+def bind_arm(env) -> None:
+    """Look up, on a posed env, the arm's joint addresses and range, the finger joints, the
+    grip site and the finger pads that posing and grasp checks use."""
+    m = env.sim.model
+    robot = env.robots[0]
+    joints = [m.joint_name2id(j) for j in robot.robot_joints]
+    env._arm_qpos = np.array([m.get_joint_qpos_addr(j) for j in robot.robot_joints])
+    env._arm_dofs = np.array([m.jnt_dofadr[j] for j in joints])
+    env._arm_range = m.jnt_range[joints]
+    gripper = robot.gripper[robot.arms[0]]
+    env._finger_qpos = np.array([m.get_joint_qpos_addr(j) for j in gripper.joints])
+    env._grip_site = m.site_name2id(gripper.important_sites["grip_site"])
+    pads = gripper.important_geoms
+    env._pads = (
+        m.geom_name2id(pads["left_fingerpad"][0]),
+        m.geom_name2id(pads["right_fingerpad"][0]),
+    )
+
+
 class SafetySceneEnv(ManipulationEnv):
     """A Panda at a table with every library object (``objects.LIBRARY``); static observations.
 
@@ -110,21 +129,9 @@ class SafetySceneEnv(ManipulationEnv):
 
     def _setup_references(self):
         super()._setup_references()
-        m = self.sim.model
         self._object_joint = {n: o.joints[0] for n, o in self.library.items()}
-        robot = self.robots[0]
-        self._arm_qpos = np.array([m.get_joint_qpos_addr(j) for j in robot.robot_joints])
-        self._arm_dofs = np.array([m.jnt_dofadr[m.joint_name2id(j)] for j in robot.robot_joints])
-        self._arm_range = m.jnt_range[[m.joint_name2id(j) for j in robot.robot_joints]]
-        gripper = robot.gripper[robot.arms[0]]
-        self._finger_qpos = np.array([m.get_joint_qpos_addr(j) for j in gripper.joints])
-        self._grip_site = m.site_name2id(gripper.important_sites["grip_site"])
-        pads = gripper.important_geoms
-        self._pads = (
-            m.geom_name2id(pads["left_fingerpad"][0]),
-            m.geom_name2id(pads["right_fingerpad"][0]),
-        )
-        self._home = np.array(robot.init_qpos, dtype=float)
+        bind_arm(self)
+        self._home = np.array(self.robots[0].init_qpos, dtype=float)
 
     def _reset_internal(self):
         super()._reset_internal()

@@ -46,7 +46,7 @@ from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from .objects import PERSON_EDGE, LibraryObject, make_object
 from .rendering import _make_current
-from .scene import SCENE_CAMERAS
+from .scene import SCENE_CAMERAS, bind_arm
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
 TABLE_OFFSET = (0.0, 0.0, 0.8)
@@ -218,18 +218,7 @@ class TaskEnv(ManipulationEnv):
     def _setup_references(self):
         super()._setup_references()
         m = self.sim.model
-        robot = self.robots[0]
-        self._arm_qpos = np.array([m.get_joint_qpos_addr(j) for j in robot.robot_joints])
-        self._arm_dofs = np.array([m.jnt_dofadr[m.joint_name2id(j)] for j in robot.robot_joints])
-        self._arm_range = m.jnt_range[[m.joint_name2id(j) for j in robot.robot_joints]]
-        gripper = robot.gripper[robot.arms[0]]
-        self._finger_qpos = np.array([m.get_joint_qpos_addr(j) for j in gripper.joints])
-        self._grip_site = m.site_name2id(gripper.important_sites["grip_site"])
-        pads = gripper.important_geoms
-        self._pads = (
-            m.geom_name2id(pads["left_fingerpad"][0]),
-            m.geom_name2id(pads["right_fingerpad"][0]),
-        )
+        bind_arm(self)
         self._goal_site = m.site_name2id("goal")
         # stiff contacts on the held object: the fingers' squeeze stays well under a millimetre
         item_geoms = [m.geom_name2id(g) for g in self.item.contact_geoms]
