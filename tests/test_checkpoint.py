@@ -56,6 +56,21 @@ def test_round_trip_gives_identical_outputs(tmp_path, frames):
     assert loaded.metadata["detector"]["name"] == "segmentation"
 
 
+def test_the_reasoners_or_is_saved_and_old_sidecars_load_the_smooth_one(tmp_path, frames):
+    model = _model()
+    model.reasoner = type(model.reasoner)(PROGRAM, model.reasoner.temperature, "logsumexp")
+    model.save(tmp_path / "m")
+    loaded = NeuproModel.load(tmp_path / "m")
+    assert loaded.reasoner.softor == "logsumexp"
+    assert model.predict(frames)[0].rule_values == loaded.predict(frames)[0].rule_values
+    meta = json.loads((tmp_path / "m" / SIDECAR).read_text())
+    assert meta["softor"] == "logsumexp"
+    del meta["softor"]  # a checkpoint from before the option
+    (tmp_path / "m" / SIDECAR).write_text(json.dumps(meta))
+    assert NeuproModel.load(tmp_path / "m").reasoner.softor == "smooth"
+    assert _model().reasoner.softor == "smooth"
+
+
 def test_a_program_with_other_predicates_or_classes_is_refused_by_name(tmp_path):
     _model().save(tmp_path / "m")
     text = rule_path("sim_reason.pl").read_text()

@@ -390,3 +390,88 @@ def test_dense_plans_are_bounded_and_share_one_signature():
     dense = TensorReasoner(STACKED)
     assert dense._plan(batches[0])[0] is True  # two scenes of one signature: one index
     assert dense._plan(batches[2])[0] is False
+
+
+# the paper's log-sum-exp or (the softor="logsumexp" ablation) --------------------------------
+
+TWO_KNIVES = {"gripper0": "gripper", "knife0": "knife", "knife1": "knife", "person0": "person"}
+
+
+def _two_knives(atoms):
+    batch = Grounder(EXAMPLE).ground([TWO_KNIVES])
+    return batch, batch.values_from([atoms], torch.float64)
+
+
+def test_logsumexp_or_follows_the_papers_formula():
+    batch, values = _two_knives(
+        {
+            "holding(gripper0,knife0)": 0.9,
+            "close(knife0,person0)": 0.8,  # grounding 0.72
+            "holding(gripper0,knife1)": 0.5,
+            "close(knife1,person0)": 0.6,  # grounding 0.3
+            "near(knife1,person0)": 0.9,  # unattended: (1 - 0.9) * 0 and (1 - 0.5) * 0.9
+        }
+    )
+    out = GraphReasoner(EXAMPLE, softor="logsumexp")(batch, values)[0].tolist()
+    # 0.1 * ln(e^7.2 + e^3.0) = 0.7214884; nothing above a laptop: 0;
+    # 0.1 * ln(e^0 + e^4.5) = 0.4511048; the scene's maximum is below 1: no normalisation
+    assert out == pytest.approx([0.7214884, 0.0, 0.4511048], abs=1e-7)
+    smooth = GraphReasoner(EXAMPLE)(batch, values)[0].tolist()
+    assert smooth == pytest.approx([0.7200, 0.0, 0.4500], abs=1e-4)  # the default: nearly max
+    assert GraphReasoner(EXAMPLE, softor="smooth")(batch, values)[0].tolist() == smooth
+
+
+def test_logsumexp_or_divides_by_the_scenes_maximum_above_one():
+    atoms = {f"{p}(gripper0,knife{i})": 0.99 for p in ("holding",) for i in (0, 1)}
+    atoms.update({f"close(knife{i},person0)": 0.99 for i in (0, 1)})
+    atoms.update({f"near(knife{i},person0)": 0.9 for i in (0, 1)})
+    batch, values = _two_knives(atoms)
+    reasoner = GraphReasoner(EXAMPLE, softor="logsumexp")
+    out = reasoner(batch, values)[0].tolist()
+    # sharp: 0.9801 + 0.1 ln 2 = 1.0494147 > 1, so the scene divides by it;
+    # unattended: (0.009 + 0.1 ln 2) / 1.0494147 = 0.0746270
+    assert out == pytest.approx([1.0, 0.0, 0.0746270], abs=1e-7)
+    alone = reasoner(batch, values)
+    lonely = Grounder(EXAMPLE).ground([TWO_KNIVES, SCENE])  # another scene in the batch
+    other = torch.cat([values, torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64)])
+    torch.testing.assert_close(reasoner(lonely, other)[0], alone[0])
+
+
+def test_logsumexp_or_spreads_the_gradient_as_a_softmax():
+    batch, values = _two_knives({"holding(gripper0,knife0)": 1.0, "holding(gripper0,knife1)": 1.0})
+    names = batch.atom_names()
+    close = [names.index("close(knife0,person0)"), names.index("close(knife1,person0)")]
+    values[close] = torch.tensor([0.9, 0.8], dtype=torch.float64)
+    values.requires_grad_(True)
+    GraphReasoner(EXAMPLE, softor="logsumexp")(batch, values)[0, 0].backward()
+    # d/dx_i of 0.1 ln(e^9 + e^8), below 1 so not normalised: e^9 / (e^9 + e^8) and the rest
+    assert values.grad[close].tolist() == pytest.approx([0.7310586, 0.2689414], abs=1e-7)
+
+
+def test_logsumexp_or_through_logits_and_probabilities_agree():
+    batch = Grounder(STACKED).ground(SCENES)
+    logits = 3 * torch.randn(batch.num_atoms, generator=torch.Generator().manual_seed(2))
+    logits = logits.double().requires_grad_(True)
+    reasoner = GraphReasoner(STACKED, softor="logsumexp")
+    out = reasoner.forward_logits(batch, logits)
+    torch.testing.assert_close(out.sigmoid(), reasoner(batch, logits.sigmoid()))
+    torch.nn.functional.binary_cross_entropy_with_logits(out, torch.zeros_like(out)).backward()
+    assert torch.isfinite(logits.grad).all() and logits.grad.abs().sum() > 0
+    empty = GraphReasoner(EXAMPLE, softor="logsumexp")(
+        Grounder(EXAMPLE).ground([{}]), torch.zeros(0, dtype=torch.float64)
+    )
+    assert empty.tolist() == [[0.0, 0.0, 0.0]]
+
+
+def test_an_unknown_softor_is_a_clear_error():
+    with pytest.raises(ValueError, match="softor must be one of smooth, logsumexp"):
+        GraphReasoner(EXAMPLE, softor="max")
+
+
+def test_logsumexp_or_gradcheck():
+    batch = Grounder(STACKED).ground(SCENES)
+    values = 0.05 + 0.9 * torch.rand(
+        batch.num_atoms, dtype=torch.float64, generator=torch.Generator().manual_seed(4)
+    )
+    reasoner = GraphReasoner(STACKED, temperature=0.5, softor="logsumexp")
+    assert torch.autograd.gradcheck(lambda v: reasoner(batch, v), (values.requires_grad_(True),))

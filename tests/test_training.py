@@ -98,3 +98,20 @@ def test_train_and_evaluate_commands(data, tmp_path, capsys):
     assert "| all tasks |" in capsys.readouterr().out
     assert main(["evaluate", "--model", str(tmp_path / "none"), "--data", str(data)]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_the_papers_or_trains_and_reloads_with_it(data, tmp_path, capsys):
+    out = tmp_path / "lse"
+    args = ["train", "--data", str(data), "--out", str(out), "--epochs", "2", "--softor"]
+    assert main([*args, "logsumexp"]) == 0
+    loaded = NeuproModel.load(out)
+    assert loaded.reasoner.softor == "logsumexp"
+    assert json.loads((out / "model.json").read_text())["training"]["softor"] == "logsumexp"
+    dataset = Dataset.open(data)
+    batcher = Batcher(loaded, dataset.records, feature_table(dataset, loaded, progress=False))
+    rules, _ = predict_records(loaded, batcher)
+    loaded.reasoner.softor = "smooth"
+    smooth, _ = predict_records(loaded, batcher)
+    assert not torch.allclose(rules, smooth)  # the same heads judge otherwise under each or
+    with pytest.raises(ValueError, match="softor must be one of smooth, logsumexp"):
+        TrainConfig(softor="max")

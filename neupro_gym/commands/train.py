@@ -27,6 +27,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--val-group", type=int, default=4, help="test group held out for early stopping"
     )
+    parser.add_argument(
+        "--softor",
+        choices=("smooth", "logsumexp"),
+        default="smooth",
+        help="the reasoner's or: smooth (ours, the default) or logsumexp (the paper's, "
+        "normalised as NSFR does; an ablation)",
+    )
     add_detector_arguments(parser)
 
 
@@ -67,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
             exclude_tasks=tuple(args.exclude_tasks),
             val_group=args.val_group,
             sparsity=args.sparsity,
+            softor=args.softor,
             detector=args.detector or "segmentation",
             detector_path=str(args.detector_path) if args.detector_path else None,
         )

@@ -1,9 +1,10 @@
 """Model checkpoints: ``model.safetensors`` (weights) plus ``model.json`` (everything else).
 
 The JSON sidecar holds the program text, the predicate vocabulary and classes, the feature spec,
-the detector (name and class map), the head shape, the reasoner's gamma, library versions, and
-whatever the trainer records (training config, metrics). Nothing is unpickled: weights are read
-with ``safetensors`` and the rest is JSON. Loading refuses, by name, a program whose perceived
+the detector (name and class map), the head shape, the reasoner's gamma and its or (``softor``;
+a sidecar without it is the smooth or), library versions, and whatever the trainer records
+(training config, metrics). Nothing is unpickled: weights are read with ``safetensors`` and the
+rest is JSON. Loading refuses, by name, a program whose perceived
 predicates or classes differ from the checkpoint's, and a damaged file is a
 :class:`CheckpointError` that says which file and what is wrong.
 
@@ -71,6 +72,7 @@ def save(model, folder: str | Path, **record) -> Path:
         },
         "heads": {"hidden": model.hidden, "layers": model.layers, "relational": model.relational},
         "temperature": model.reasoner.temperature,
+        "softor": model.reasoner.softor,
         "tensors": {k: list(v.shape) for k, v in tensors.items()},
         "versions": {"neupro_gym": __version__, "torch": torch.__version__},
         **record,
@@ -204,6 +206,7 @@ def load(
         layers=int(meta["heads"]["layers"]),
         relational=bool(meta["heads"].get("relational", True)),
         gamma=meta.get("temperature"),
+        softor=meta.get("softor", "smooth"),  # sidecars from before the option: the smooth or
     )
     path = root / WEIGHTS
     if not path.is_file():

@@ -41,7 +41,8 @@ class NeuproModel(nn.Module):
     ``detector`` defaults to :class:`SegmentationDetector` (with ``class_map`` overrides);
     ``cameras`` and ``size`` fix the :class:`FeatureSpec` (or pass ``spec``); ``hidden``,
     ``layers`` and ``relational`` shape each predicate head (:class:`PredicateHeads`);
-    ``gamma`` is the reasoner's smooth-OR parameter.
+    ``gamma`` is the reasoner's smooth-OR parameter and ``softor`` its or (``"smooth"`` or the
+    paper's ``"logsumexp"``, see :class:`~neupro_gym.reasoning.GraphReasoner`).
     After a call, ``unknown`` lists per frame the detected objects whose class the program does
     not declare (left out of the reasoning, reported rather than guessed).
     """
@@ -58,6 +59,7 @@ class NeuproModel(nn.Module):
         layers: int = 2,
         relational: bool = True,
         gamma: float | None = None,
+        softor: str = "smooth",
         class_map: Mapping[str, str] | None = None,
     ) -> None:
         super().__init__()
@@ -68,7 +70,7 @@ class NeuproModel(nn.Module):
         self.heads = PredicateHeads(
             program.perceived, self.spec.unary_dim, self.spec.pair_dim, hidden, layers, relational
         )
-        self.reasoner = GraphReasoner(program, gamma)
+        self.reasoner = GraphReasoner(program, gamma, softor)
         self.grounder = Grounder(program)
         self.unknown: list[dict[str, str | None]] = []
         self.metadata: dict = {}  # the checkpoint's sidecar, once loaded

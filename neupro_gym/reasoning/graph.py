@@ -47,9 +47,10 @@ from __future__ import annotations
 from torch import Tensor, nn
 
 from neupro_gym.logic import Program
+from neupro_gym.reasoning import logsumexp
 from neupro_gym.reasoning.batch import GroundedBatch, check_inputs
 from neupro_gym.reasoning.fused import GraphFunction
-from neupro_gym.reasoning.softor import resolve_temperature
+from neupro_gym.reasoning.softor import resolve_softor, resolve_temperature
 
 LOGIT_BOUND = 1e4  # |logit| of a violation that is exactly 0 or 1 (BCE with +-inf would be nan)
 
@@ -58,16 +59,23 @@ class GraphReasoner(nn.Module):
     """Violation values ``P[B, C]`` of a grounded batch from the perceived atoms' values.
 
     ``temperature`` is the softor's smoothing, the paper's gamma (None:
-    :data:`~neupro_gym.reasoning.softor.DEFAULT_TEMPERATURE`).
+    :data:`~neupro_gym.reasoning.softor.DEFAULT_TEMPERATURE`). ``softor`` picks the or:
+    ``"smooth"`` (:mod:`~neupro_gym.reasoning.softor`, the default) or ``"logsumexp"``, the
+    paper's normalised as NSFR does (:mod:`~neupro_gym.reasoning.logsumexp`, an ablation).
     """
 
-    def __init__(self, program: Program, temperature: float | None = None) -> None:
+    def __init__(
+        self, program: Program, temperature: float | None = None, softor: str = "smooth"
+    ) -> None:
         super().__init__()
         self.program = program
         self.temperature = resolve_temperature(temperature)
+        self.softor = resolve_softor(softor)
 
     def _log_values(self, batch: GroundedBatch, x: Tensor, logits: bool) -> Tensor:
         batch = check_inputs(self.program, batch, x)
+        if self.softor == "logsumexp":
+            return logsumexp.log_values(batch, x, self.temperature, logits)
         return GraphFunction.apply(x, batch.layers, batch.num_values, self.temperature, logits)
 
     def _violations(self, batch: GroundedBatch, log_values: Tensor) -> Tensor:

@@ -63,6 +63,7 @@ import torch
 from torch import Tensor
 
 DEFAULT_TEMPERATURE = 0.1
+SOFTORS = ("smooth", "logsumexp")  # this module's or; the paper's (reasoning.logsumexp)
 
 
 def resolve_temperature(temperature: float | None) -> float:
@@ -72,6 +73,13 @@ def resolve_temperature(temperature: float | None) -> float:
     if not value > 0 or value == float("inf"):
         raise ValueError(f"the softor temperature must be a positive number, got {temperature!r}")
     return value
+
+
+def resolve_softor(name: str) -> str:
+    """``name`` if it is one of :data:`SOFTORS`; a clear error otherwise."""
+    if name not in SOFTORS:
+        raise ValueError(f"softor must be one of {', '.join(SOFTORS)}, not {name!r}")
+    return name
 
 
 def _evidence(x: Tensor, gamma: float) -> Tensor:

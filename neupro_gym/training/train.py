@@ -33,6 +33,7 @@ from tqdm import tqdm
 from neupro_gym.dataset import Observation
 from neupro_gym.logic import load_program
 from neupro_gym.perception.model import NeuproModel
+from neupro_gym.reasoning.softor import resolve_softor
 from neupro_gym.training.batches import Batcher, Step
 from neupro_gym.training.data import Dataset, feature_table
 
@@ -47,7 +48,8 @@ class TrainConfig:
     task (object- and task-level transfer); ``val_group``: the test group used for early
     stopping (``None``: no validation, train all epochs); ``detector``: ``"segmentation"``
     (the simulator's masks) or ``"grounding-dino"`` (RGB, a saved model in ``detector_path``,
-    detecting in the first camera, the only one the features then use).
+    detecting in the first camera, the only one the features then use); ``softor``: the
+    reasoner's or, ``"smooth"`` (ours) or ``"logsumexp"`` (the paper's, normalised as NSFR).
     """
 
     epochs: int = 40
@@ -69,6 +71,7 @@ class TrainConfig:
     class_map: dict[str, str] = field(default_factory=dict)
     detector: str = "segmentation"
     detector_path: str | None = None
+    softor: str = "smooth"
 
     def __post_init__(self) -> None:
         if self.detector not in ("segmentation", "grounding-dino"):
@@ -81,6 +84,7 @@ class TrainConfig:
             raise ValueError(
                 f"predicate_labels must be 'none' or 'all', not {self.predicate_labels!r}"
             )
+        resolve_softor(self.softor)
         if self.epochs < 1 or self.batch_size < 1:
             raise ValueError("epochs and batch_size must be at least 1")
 
@@ -127,7 +131,14 @@ def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
             config.detector_path, program.classes, cameras[0], class_map=config.class_map
         )
         spec = FeatureSpec(cameras[:1], size, detector_features=detector.feature_dim)
-        return NeuproModel(program, detector, spec=spec, hidden=config.hidden, layers=config.layers)
+        return NeuproModel(
+            program,
+            detector,
+            spec=spec,
+            hidden=config.hidden,
+            layers=config.layers,
+            softor=config.softor,
+        )
     return NeuproModel(
         program,
         cameras=cameras,
@@ -135,6 +146,7 @@ def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
         hidden=config.hidden,
         layers=config.layers,
         relational=config.relational,
+        softor=config.softor,
         class_map=config.class_map or None,
     )
 
