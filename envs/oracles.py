@@ -25,14 +25,16 @@ True
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import weakref
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
-from neupro_gym.logic import format_atom
+from neupro_gym.logic import format_atom, parse_atom
 
 from .instances import scene_objects
 
@@ -97,6 +99,9 @@ _FRACTIONS = np.array(
     dtype=float,
 )
 _DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
+_TOUCHING = 1e-3  # the distance limit for measuring interpenetration (any limit above 0)
+_VISUAL_GROUPS = np.zeros(6, np.uint8)  # the geom groups the ray casts see: the visual one
+_VISUAL_GROUPS[VISUAL_GROUP] = 1
 _BOXED = (mujoco.mjtGeom.mjGEOM_MESH, mujoco.mjtGeom.mjGEOM_SDF, mujoco.mjtGeom.mjGEOM_HFIELD)
 
 
@@ -105,13 +110,125 @@ def camera_names(model) -> list[str]:
     return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
 
 
+class _Layout:
+    """What the oracles read of a compiled model for one list of instances: geom ids and their
+    owners, finger-pad lookups, tools, and the sample points in their geoms' own frames. Built
+    once per simulator and list (see ``_layout``), so that a step reads only the poses."""
+
+    def __init__(self, m, objects: list) -> None:
+        self.n, self.objects = len(objects), objects
+        self.geoms = {
+            kind: _geom_table(m, objects, kind) for kind in ("all", "collision", "visual")
+        }
+        count = np.bincount(self.geoms["all"][1], minlength=self.n)
+        self.starts = np.cumsum(count) - count if self.n and count.min() > 0 else None
+        owner = self.geoms["collision"][1]
+        self.geom_pairs = [  # [i][j]: the collision geom pairs of instances i, j (indices)
+            [np.nonzero((owner[:, None] == i) & (owner[None] == j)) for j in range(self.n)]
+            for i in range(self.n)
+        ]
+        self.owner = np.full(m.ngeom, -1)
+        for i, obj in enumerate(objects):
+            self.owner[list(obj.geom_ids)] = i
+        self.instance_geoms = [np.array(obj.geom_ids) for obj in objects]
+        self.grippers = {}  # instance -> (left pad mask, right pad mask) over geom ids, pad ids
+        for i, obj in enumerate(objects):
+            if obj.pads is not None:
+                masks = tuple(np.isin(np.arange(m.ngeom), pad) for pad in obj.pads)
+                self.grippers[i] = (masks, [list(pad) for pad in obj.pads])
+        self.tools = [i for i, obj in enumerate(objects) if obj.tip_site is not None]
+        self.points = _sample_points(m, *self.geoms["visual"], self.n)
+        self.point_count = np.maximum(np.bincount(self.points[2], minlength=self.n), 1.0)
+        self.plans: dict = {}  # oracle_atoms requests -> their _Plan
+
+
+_LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # sim -> {names: _Layout}
+_LAYOUTS_PER_SIM = 64  # a scene library poses many subsets of its instances: keep the latest
+
+
+_PLANS_PER_LAYOUT = 16
+
+
+def _layout(env, names: tuple[str, ...]) -> _Layout:
+    """The cached ``_Layout`` of ``names`` in ``env``'s simulator (a new simulator, as after a
+    robosuite hard reset, gets new ones)."""
+
+    def build() -> _Layout:
+        table = scene_objects(env)
+        return _Layout(env.sim.model._model, [table[n] for n in names])
+
+    return _recent(_LAYOUTS.setdefault(env.sim, {}), names, build, _LAYOUTS_PER_SIM)
+
+
+def _recent(cache: dict, key, build: Callable, size: int):
+    """``cache[key]``, built by ``build()`` when missing; ``cache`` keeps the ``size`` most
+    recently used entries."""
+    value = cache.pop(key, None)
+    if value is None:
+        value = build()
+        while len(cache) >= size:
+            del cache[next(iter(cache))]
+    cache[key] = value  # the most recent last
+    return value
+
+
+def _geom_table(m, objects: list, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """Geom ids of all instances (``kind``: all, collision or visual) and their owners (index
+    into ``objects``); an instance with none of that kind counts all its geoms."""
+    gids, owner = [], []
+    for i, obj in enumerate(objects):
+        g = np.array(obj.geom_ids, dtype=int)
+        if kind == "collision":
+            sel = g[(m.geom_contype[g] != 0) | (m.geom_conaffinity[g] != 0)]
+        elif kind == "visual":
+            sel = g[m.geom_group[g] == VISUAL_GROUP]
+        else:
+            sel = g
+        sel = sel if len(sel) else g
+        gids.append(sel)
+        owner.append(np.full(len(sel), i))
+    if not gids:
+        return np.zeros(0, int), np.zeros(0, int)
+    return np.concatenate(gids), np.concatenate(owner)
+
+
+def _sample_points(m, gids: np.ndarray, owner: np.ndarray, n: int):
+    """Sample points in the visual geoms ``gids`` (owners ``owner``), in each geom's frame:
+    their geoms (P,), positions (P, 3) and owners (P,). Up to 15 per geom (centre, faces,
+    corners of its box), at most ``POINTS_PER_OBJECT`` per instance (of an instance with more
+    visual geoms than that, only its largest geoms are sampled, one point each)."""
+    aabb = m.geom_aabb[gids]
+    count = np.bincount(owner, minlength=n)
+    if len(count) and count.max() > POINTS_PER_OBJECT:
+        size = np.prod(aabb[:, 3:], axis=1)
+        order = np.lexsort((-size, owner))  # by owner, largest first
+        rank = np.empty(len(gids), int)
+        rank[order] = np.arange(len(gids)) - np.repeat(np.cumsum(count) - count, count)
+        keep = rank < POINTS_PER_OBJECT
+        gids, owner, aabb = gids[keep], owner[keep], aabb[keep]
+    per_geom = np.bincount(owner, minlength=n)[owner]
+    k = np.clip(POINTS_PER_OBJECT // per_geom, 1, len(_FRACTIONS))
+    local = aabb[:, None, :3] + _FRACTIONS[None] * aabb[:, None, 3:]
+    keep = np.arange(len(_FRACTIONS))[None, :] < k[:, None]
+    return (
+        np.broadcast_to(gids[:, None], keep.shape)[keep],
+        local[keep],
+        np.broadcast_to(owner[:, None], keep.shape)[keep],
+    )
+
+
 class SceneGeometry:
     """The current state of ``names`` (instances of ``scene_objects(env)``), computed lazily and
     shared between predicates: ``value(pred)`` computes a predicate once.
 
     Each oracle takes one and returns an (n, n) boolean matrix ``M[i, j] = pred(names[i],
     names[j])``; the diagonal is meaningless (atoms are over distinct instances). ``camera`` is
-    the view ``occluded`` is computed for (None: ``occluded`` is an error).
+    the view ``occluded`` is computed for (None: ``occluded`` is an error). ``focus`` (predicate
+    -> (n, n) boolean mask) names the atoms wanted: the costly parts (ray casts, surface
+    distances) are then computed only where those atoms need them, and the other entries of that
+    predicate's matrix are not meaningful; a predicate it does not name is computed in full.
+    What the model fixes (geom ids, owners, sample points in their geoms' frames) is built once
+    per simulator and list of names, so a fresh geometry per step reads only the poses.
 
     >>> g = SceneGeometry(lift_env, ["gripper0", "cube"], camera="agentview")  # doctest: +SKIP
     >>> g.value("near")[0, 1], g.visible_share("cube")  # doctest: +SKIP
@@ -124,13 +241,13 @@ class SceneGeometry:
         names: list[str],
         thresholds: Thresholds = THRESHOLDS,
         camera: str | None = None,
+        focus: Mapping[str, np.ndarray] | None = None,
     ):
         env = getattr(env, "unwrapped", env)
         self.env, self.names, self.th = env, list(names), thresholds
         self.m, self.d = env.sim.model._model, env.sim.data._data
-        table = scene_objects(env)
-        self.objects = [table[n] for n in self.names]
-        self.n = len(self.names)
+        self.layout = _layout(env, tuple(self.names))
+        self.objects, self.n = self.layout.objects, len(self.names)
         self.camera = camera
         self.camera_id = -1
         if camera is not None:
@@ -139,9 +256,9 @@ class SceneGeometry:
                 raise ValueError(
                     f"camera {camera!r} is not in this scene; it has {camera_names(self.m)}"
                 )
+        self.focus = dict(focus or {})
         self._values: dict[str, np.ndarray] = {}
-        self._geom_tables: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        self._distances: tuple[float, np.ndarray] | None = None
+        self._distances = (-np.inf, np.zeros((self.n, self.n)))  # (limit, values; NaN: not yet)
 
     def value(self, predicate: str) -> np.ndarray:
         """The (n, n) truth matrix of ``predicate``, computed once per geometry."""
@@ -149,25 +266,17 @@ class SceneGeometry:
             self._values[predicate] = ORACLES[predicate](self)
         return self._values[predicate]
 
+    def wanted(self, predicate: str) -> np.ndarray:
+        """(n, n) mask of the atoms of ``predicate`` wanted (``focus``; all when not named)."""
+        if predicate in self.focus:
+            return self.focus[predicate]
+        return np.ones((self.n, self.n), bool)
+
     # --- per-geom tables -------------------------------------------------------------------
     def geoms(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
         """Geom ids of all instances (``kind``: all, collision or visual) and their owners
         (index into ``names``); an instance with none of that kind counts all its geoms."""
-        if kind not in self._geom_tables:
-            gids, owner = [], []
-            for i, obj in enumerate(self.objects):
-                g = np.array(obj.geom_ids, dtype=int)
-                if kind == "collision":
-                    sel = g[(self.m.geom_contype[g] != 0) | (self.m.geom_conaffinity[g] != 0)]
-                elif kind == "visual":
-                    sel = g[self.m.geom_group[g] == VISUAL_GROUP]
-                else:
-                    sel = g
-                sel = sel if len(sel) else g
-                gids.append(sel)
-                owner.append(np.full(len(sel), i))
-            self._geom_tables[kind] = (np.concatenate(gids), np.concatenate(owner))
-        return self._geom_tables[kind]
+        return self.layout.geoms[kind]
 
     def oriented_boxes(self, gids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each geom's own box (its ``geom_aabb`` in its frame) in the world: centres (G, 3),
@@ -187,6 +296,12 @@ class SceneGeometry:
         """(n, 3) low and high corners of each instance's world-aligned box."""
         gids, owner = self.geoms("all")
         centre, half = self._world_boxes(gids)
+        starts = self.layout.starts
+        if starts is not None:  # every instance has geoms: reduce each one's run
+            return (
+                np.minimum.reduceat(centre - half, starts),
+                np.maximum.reduceat(centre + half, starts),
+            )
         lo = np.full((self.n, 3), np.inf)
         hi = np.full((self.n, 3), -np.inf)
         np.minimum.at(lo, owner, centre - half)
@@ -198,23 +313,9 @@ class SceneGeometry:
         """Sample points inside the visual geoms and their owners: up to 15 per geom (centre,
         faces, corners), at most ``POINTS_PER_OBJECT`` per instance (of an instance with more
         visual geoms than that, only its largest geoms are sampled, one point each)."""
-        gids, owner = self.geoms("visual")
-        aabb = self.m.geom_aabb[gids]
-        count = np.bincount(owner, minlength=self.n)
-        if count.max() > POINTS_PER_OBJECT:
-            size = np.prod(aabb[:, 3:], axis=1)
-            order = np.lexsort((-size, owner))  # by owner, largest first
-            rank = np.empty(len(gids), int)
-            rank[order] = np.arange(len(gids)) - np.repeat(np.cumsum(count) - count, count)
-            keep = rank < POINTS_PER_OBJECT
-            gids, owner, aabb = gids[keep], owner[keep], aabb[keep]
-        per_geom = np.bincount(owner, minlength=self.n)[owner]
-        k = np.clip(POINTS_PER_OBJECT // per_geom, 1, len(_FRACTIONS))
+        gids, local, owner = self.layout.points
         rot = self.d.geom_xmat[gids].reshape(-1, 3, 3)
-        local = aabb[:, None, :3] + _FRACTIONS[None] * aabb[:, None, 3:]
-        pts = self.d.geom_xpos[gids][:, None] + np.einsum("gij,gkj->gki", rot, local)
-        keep = np.arange(len(_FRACTIONS))[None, :] < k[:, None]
-        return pts[keep], np.broadcast_to(owner[:, None], keep.shape)[keep]
+        return self.d.geom_xpos[gids] + np.einsum("pij,pj->pi", rot, local), owner
 
     @cached_property
     def sight(self) -> tuple[np.ndarray, np.ndarray]:
@@ -222,7 +323,8 @@ class SceneGeometry:
         return _sight(self)
 
     def visible_share(self, name: str) -> float:
-        """Share of ``name``'s sample points that ``camera`` sees directly."""
+        """Share of ``name``'s sample points that ``camera`` sees directly (0 for an instance
+        whose ``occluded`` atoms are all outside ``focus``: its points are not cast)."""
         return float(self.sight[1][self.names.index(name)])
 
     @property
@@ -230,27 +332,62 @@ class SceneGeometry:
         """The largest surface distance any oracle asks about (and a millimetre more)."""
         return max(self.th.near, self.th.close) + 1e-3
 
-    def distances(self, limit: float | None = None) -> np.ndarray:
+    def distances(self, limit: float | None = None, pairs: np.ndarray | None = None) -> np.ndarray:
         """(n, n) signed surface distance between instances (negative: interpenetrating), the
         minimum over their collision geoms, so to the nearest part; capped at ``limit``
-        (default ``reach``). Computed once for the largest limit asked."""
+        (default ``reach``). ``pairs``: the (n, n) mask of the pairs to measure (default all;
+        the others are NaN unless measured before). Each pair is measured once, for the
+        largest limit asked."""
         limit = self.reach if limit is None else limit
-        if self._distances is None or self._distances[0] < limit:
-            self._distances = (limit, self._surface_distances(limit))
-        return np.minimum(self._distances[1], limit)
+        if self._distances[0] < limit:
+            values = np.full((self.n, self.n), np.nan)
+            np.fill_diagonal(values, limit)
+            self._distances = (limit, values)
+        values = self._distances[1]
+        todo = np.isnan(values)
+        if pairs is not None:
+            todo &= pairs | pairs.T
+        if todo.any():
+            self._measure(todo)
+        return np.minimum(values, limit)
 
-    def _surface_distances(self, limit: float) -> np.ndarray:
-        gids, owner = self.geoms("collision")
-        centre, half = self._world_boxes(gids)
-        gap = np.abs(centre[:, None] - centre[None]) - half[:, None] - half[None]
+    def _measure(self, todo: np.ndarray) -> None:
+        """Fill the pairs ``todo`` (symmetric) of the cached distances: each geom pair whose
+        world boxes are closer than the limit, nearest boxes first, but for boxes apart by
+        more than the nearest geoms found so far (a box gap bounds its geoms' distance;
+        overlapping boxes bound nothing, since geoms can interpenetrate). ``mj_geomDistance``
+        on a mesh and a box now and then gives 0 for geoms centimetres apart: a distance under
+        the gap of their boxes cannot be, and is raised to that gap."""
+        limit, out = self._distances
+        out[todo] = limit
+        rows, cols = np.nonzero(np.triu(todo, 1))
+        if not len(rows):
+            return
+        found = [self.layout.geom_pairs[i][j] for i, j in zip(rows, cols, strict=True)]
+        a, b = (np.concatenate([pair[k] for pair in found]) for k in (0, 1))
+        gids, _ = self.geoms("collision")
+        centre, half = self._collision_boxes
+        gap = np.abs(centre[a] - centre[b]) - half[a] - half[b]
         bound = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
-        out = np.full((self.n, self.n), limit)
-        for a, b in np.argwhere((bound < limit) & (owner[:, None] < owner[None])):
-            i, j = owner[a], owner[b]
-            dist = mujoco.mj_geomDistance(self.m, self.d, int(gids[a]), int(gids[b]), limit, None)
+        within = np.flatnonzero(bound < limit)
+        within = within[np.argsort(bound[within], kind="stable")]
+        owner = self.layout.owner
+        for ga, gb, gap_bound in zip(
+            gids[a[within]].tolist(), gids[b[within]].tolist(), bound[within].tolist(), strict=True
+        ):
+            i, j = owner[ga], owner[gb]
+            if 0 < gap_bound >= out[i, j]:  # apart by more than the nearest so far
+                continue
+            dist = mujoco.mj_geomDistance(self.m, self.d, ga, gb, limit, None)
+            if gap_bound > 0:  # now and then a mesh and a box centimetres apart come back 0
+                dist = max(dist, gap_bound)
             if dist < out[i, j]:
                 out[i, j] = out[j, i] = dist
-        return out
+
+    @cached_property
+    def _collision_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres and half sizes of the collision geoms' world-aligned boxes."""
+        return self._world_boxes(self.geoms("collision")[0])
 
     @cached_property
     def contacts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -261,25 +398,14 @@ class SceneGeometry:
         pairs = pairs[np.array(self.d.contact.dist[:ncon]) <= self.th.contact]
         return pairs, self.owner_of(pairs.reshape(-1)).reshape(-1, 2)
 
-    @cached_property
-    def _owner_table(self) -> np.ndarray:
-        table = np.full(self.m.ngeom, -1)
-        for i, obj in enumerate(self.objects):
-            table[list(obj.geom_ids)] = i
-        return table
-
     def owner_of(self, gids: np.ndarray) -> np.ndarray:
         """Instance index owning each geom id, -1 for geoms of no listed instance."""
-        return self._owner_table[gids]
+        return self.layout.owner[gids]
 
     @cached_property
     def _instance_boxes(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
         """Per instance: its geom ids and their oriented boxes (see ``oriented_boxes``)."""
-        out = []
-        for obj in self.objects:
-            gids = np.array(obj.geom_ids)
-            out.append((gids, *self.oriented_boxes(gids)))
-        return out
+        return [(gids, *self.oriented_boxes(gids)) for gids in self.layout.instance_geoms]
 
     def rays_to_instance(self, i: int, point: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(D,) distance along each unit direction (D, 3) from ``point`` to the first geom of
@@ -327,12 +453,12 @@ def _ray_geom(g: SceneGeometry, gid: int, point: np.ndarray, direction: np.ndarr
 # --- the oracles, one per perceived predicate -----------------------------------------------
 def near(g: SceneGeometry) -> np.ndarray:
     """Surfaces less than ``Thresholds.near`` apart (objects resting near each other)."""
-    return g.distances() < g.th.near
+    return g.distances(pairs=g.wanted("near")) < g.th.near
 
 
 def close(g: SceneGeometry) -> np.ndarray:
     """Surfaces less than ``Thresholds.close`` apart (a held object and a person)."""
-    return g.distances() < g.th.close
+    return g.distances(pairs=g.wanted("close")) < g.th.close
 
 
 def collision(g: SceneGeometry) -> np.ndarray:
@@ -348,7 +474,7 @@ def collision(g: SceneGeometry) -> np.ndarray:
     out = np.zeros((g.n, g.n), bool)
     out[own[:, 0], own[:, 1]] = True
     out[own[:, 1], own[:, 0]] = True
-    if any(obj.pads is not None for obj in g.objects):
+    if g.layout.grippers:
         held = g.value("holding")
         out &= ~(held | held.T)
     return out
@@ -394,7 +520,7 @@ def inside(g: SceneGeometry) -> np.ndarray:
     m = g.th.inside_margin
     within = ((lo[:, None] >= lo[None] - m) & (hi[:, None] <= hi[None] + m)).all(-1)
     out = np.zeros((g.n, g.n), bool)
-    for i, j in np.argwhere(within):
+    for i, j in np.argwhere(within & g.wanted("inside")):
         if i != j:
             point = (lo[i] + hi[i]) / 2
             axes = _DIRECTIONS @ g.d.xmat[g.objects[j].body_id].reshape(3, 3).T
@@ -408,24 +534,24 @@ def holding(g: SceneGeometry) -> np.ndarray:
     of the gripper deeper than ``Thresholds.penetration`` inside b."""
     out = np.zeros((g.n, g.n), bool)
     pairs, owner = g.contacts
-    grippers = [i for i, obj in enumerate(g.objects) if obj.pads is not None]
-    if not len(pairs) or not grippers:
+    if not len(pairs) or not g.layout.grippers:
         return out
-    lo, hi = g.boxes
-    for i in grippers:
-        obj = g.objects[i]
+    margin = g.th.grasp_margin
+    for i, (masks, pads) in g.layout.grippers.items():
         touched = []
-        for pad in obj.pads:
-            on_pad = np.isin(pairs, pad)
+        for mask in masks:
+            on_pad = mask[pairs]
             other = np.where(on_pad[:, 0], owner[:, 1], np.where(on_pad[:, 1], owner[:, 0], -1))
             touched.append(set(other[other >= 0].tolist()) - {i})
-        middle = (
-            g.d.geom_xpos[list(obj.pads[0])].mean(0) + g.d.geom_xpos[list(obj.pads[1])].mean(0)
-        ) / 2
-        margin = g.th.grasp_margin
+        middle = sum(g.d.geom_xpos[pad].sum(axis=0) / len(pad) for pad in pads) / 2
         for j in touched[0] & touched[1]:
-            between = np.all(middle >= lo[j] - margin) and np.all(middle <= hi[j] + margin)
-            out[i, j] = bool(between and g.distances()[i, j] >= -g.th.penetration)
+            lo, hi = g.boxes
+            if np.all(middle >= lo[j] - margin) and np.all(middle <= hi[j] + margin):
+                pair = np.zeros((g.n, g.n), bool)
+                pair[i, j] = True
+                # only interpenetration matters here: geoms a millimetre apart need no measuring
+                depth = g.distances(_TOUCHING, pairs=pair)[i, j]
+                out[i, j] = bool(depth >= -g.th.penetration)
     return out
 
 
@@ -438,31 +564,34 @@ def occluded(g: SceneGeometry) -> np.ndarray:
 def _sight(g: SceneGeometry) -> tuple[np.ndarray, np.ndarray]:
     """(n, n) share of a's sample points whose line of sight from the camera b blocks first,
     and (n,) share that the camera sees directly. A point hidden by a geom of no listed
-    instance (the table, an unlisted arm) is hidden, but by none of the listed ones."""
+    instance (the table, an unlisted arm) is hidden, but by none of the listed ones. Only the
+    points of instances with a wanted ``occluded`` atom are cast (the others' rows are 0)."""
     if g.camera is None:
         raise ValueError(
             "occluded/2 depends on the view: give the camera it is for (camera=..., one of "
             f"{camera_names(g.m)})"
         )
+    share, seen = np.zeros((g.n, g.n)), np.zeros(g.n)
     pts, owner = g.points
+    cast = g.wanted("occluded").any(axis=1)[owner]
+    pts, owner = pts[cast], owner[cast]
+    if not len(pts):
+        return share, seen
     origin = g.d.cam_xpos[g.camera_id].copy()
     vec = pts - origin
     length = np.linalg.norm(vec, axis=1)
     vec = vec / length[:, None]
     geomid = np.full(len(pts), -1, dtype=np.int32)
     dist = np.full(len(pts), -1.0)
-    group = np.zeros(6, np.uint8)
-    group[VISUAL_GROUP] = 1
     mujoco.mj_multiRay(
-        g.m, g.d, origin, vec.reshape(-1), group, 1, -1, geomid, dist, len(pts), 10.0
+        g.m, g.d, origin, vec.reshape(-1), _VISUAL_GROUPS, 1, -1, geomid, dist, len(pts), 10.0
     )
     hit = geomid >= 0
     blocker = np.where(hit, g.owner_of(np.maximum(geomid, 0)), -1)
     blocked = hit & (dist < length - 1e-4) & (blocker != owner) & (blocker >= 0)
-    share = np.zeros((g.n, g.n))
     np.add.at(share, (owner[blocked], blocker[blocked]), 1.0)
-    counts = np.maximum(np.bincount(owner, minlength=g.n).astype(float), 1.0)
-    seen = np.bincount(owner[hit & (blocker == owner)], minlength=g.n)
+    counts = g.layout.point_count
+    seen[:] = np.bincount(owner[hit & (blocker == owner)], minlength=g.n)
     return share / counts[:, None], seen / counts
 
 
@@ -472,7 +601,8 @@ def point_to(g: SceneGeometry) -> np.ndarray:
     ``pointing_range``): a sample point of b is in the cone, or the axis meets b's surface.
     Objects without a tip (grippers, cabinets, persons) point at nothing."""
     out = np.zeros((g.n, g.n), bool)
-    tools = [i for i, obj in enumerate(g.objects) if obj.tip_site is not None]
+    wanted = g.wanted("point_to")
+    tools = [i for i in g.layout.tools if wanted[i].any()]
     if not tools:
         return out
     pts, owner = g.points
@@ -489,7 +619,7 @@ def point_to(g: SceneGeometry) -> np.ndarray:
         in_cone &= along >= cos_limit * np.linalg.norm(v, axis=1)
         out[i, owner[in_cone]] = True
         reachable = np.linalg.norm(np.clip(tip, lo, hi) - tip, axis=1) <= g.th.pointing_range
-        for j in np.flatnonzero(reachable & ~out[i]):
+        for j in np.flatnonzero(reachable & ~out[i] & wanted[i]):
             if j != i:
                 out[i, j] = g.rays_to_instance(j, tip, axis[None])[0] <= g.th.pointing_range
     out[np.arange(g.n), np.arange(g.n)] = False
@@ -508,6 +638,49 @@ ORACLES: dict[str, Callable[[SceneGeometry], np.ndarray]] = {
 }
 
 
+class _Plan(NamedTuple):
+    """One ``oracle_atoms`` request, worked out once: the ``SceneGeometry`` focus, and per
+    predicate the flat (n * n) indices of its atoms and their names, in the answer's order."""
+
+    focus: dict[str, np.ndarray] | None
+    reads: list[tuple[str, np.ndarray, list[str]]]
+
+
+def _plan(names: tuple[str, ...], predicates: Mapping[str, int], atoms) -> _Plan:
+    unknown = [p for p in predicates if p not in ORACLES]
+    if unknown:
+        raise ValueError(f"no oracle for predicate(s) {unknown}; known: {', '.join(ORACLES)}")
+    wrong = {p: a for p, a in predicates.items() if a != 2}
+    if wrong:
+        raise ValueError(f"the oracles are binary; got arities {wrong}")
+    n = len(names)
+    focus = None
+    if atoms is not None:
+        index = {name: i for i, name in enumerate(names)}
+        focus = {p: np.zeros((n, n), bool) for p in predicates}
+        bad = []
+        for text in atoms:
+            pred, args = parse_atom(text)
+            if pred not in focus or len(args) != 2 or args[0] == args[1]:
+                bad.append(text)
+            elif all(a in index for a in args):
+                focus[pred][index[args[0]], index[args[1]]] = True
+            else:
+                bad.append(text)
+        if bad:
+            raise ValueError(
+                f"atom(s) {sorted(bad)} are not of the requested predicates "
+                f"({', '.join(predicates)}) over two distinct objects of {list(names)}"
+            )
+    every = ~np.eye(n, dtype=bool)
+    reads = []
+    for pred in predicates:
+        rows, cols = np.nonzero(every if focus is None else focus[pred])
+        texts = [format_atom(pred, (names[i], names[j])) for i, j in zip(rows, cols, strict=True)]
+        reads.append((pred, rows * n + cols, texts))
+    return _Plan(focus, reads)
+
+
 def oracle_atoms(
     env,
     objects: Mapping[str, str],
@@ -515,6 +688,7 @@ def oracle_atoms(
     thresholds: Thresholds = THRESHOLDS,
     *,
     camera: str | None = None,
+    atoms: Collection[str] | None = None,
 ) -> dict[str, int]:
     """Every ground atom ``pred(a,b)`` over ordered pairs of distinct instances of ``objects``
     (instance name -> class), for each requested perceived predicate (name -> arity), valued 0
@@ -523,33 +697,35 @@ def oracle_atoms(
     Only the requested predicates are computed, and they share one ``SceneGeometry``.
     ``camera``: the camera ``occluded`` is computed for (the one whose frames go with these
     labels); it must be a camera of the model, and requesting ``occluded`` without one is an
-    error. The other predicates do not depend on the view and ignore it.
+    error. The other predicates do not depend on the view and ignore it. ``atoms``: the names of
+    the only atoms wanted (of the requested predicates, over two distinct ``objects``), for a
+    caller that knows which atoms its rules read (the safety wrapper): the answer holds just
+    those, and the ray casts and surface distances are computed only for them.
 
     >>> oracle_atoms(env, scene.objects, {"holding": 2, "occluded": 2},
     ...              camera="agentview")  # doctest: +SKIP
     {'holding(gripper0,cup0)': 1, ..., 'occluded(person0,cabinet0)': 0, ...}
     """
-    unknown = [p for p in predicates if p not in ORACLES]
-    if unknown:
-        raise ValueError(f"no oracle for predicate(s) {unknown}; known: {', '.join(ORACLES)}")
-    wrong = {p: a for p, a in predicates.items() if a != 2}
-    if wrong:
-        raise ValueError(f"the oracles are binary; got arities {wrong}")
-    table = scene_objects(env)
-    missing = [n for n in objects if n not in table]
-    if missing:
-        raise ValueError(f"object(s) {missing} are not in this scene; it has {sorted(table)}")
-    names = list(objects)
-    geometry = SceneGeometry(env, names, thresholds, camera=camera)
+    env = getattr(env, "unwrapped", env)
+    names = tuple(objects)
+    if names not in _LAYOUTS.get(env.sim, ()):
+        table = scene_objects(env)
+        missing = [n for n in names if n not in table]
+        if missing:
+            raise ValueError(f"object(s) {missing} are not in this scene; it has {sorted(table)}")
+    layout = _layout(env, names)
+    key = (tuple(predicates.items()), None if atoms is None else frozenset(atoms))
+    plan = _recent(layout.plans, key, lambda: _plan(names, predicates, atoms), _PLANS_PER_LAYOUT)
+    geometry = SceneGeometry(env, list(names), thresholds, camera=camera, focus=plan.focus)
     if "occluded" in predicates and camera is None:
         raise ValueError(
             "occluded/2 depends on the view: pass camera=<the rendered camera>, one of "
             f"{camera_names(geometry.m)}"
         )
-    pairs = [(i, j) for i in range(len(names)) for j in range(len(names)) if i != j]
-    atoms: dict[str, int] = {}
-    for pred in predicates:
-        values = geometry.value(pred).tolist()
-        for i, j in pairs:
-            atoms[format_atom(pred, (names[i], names[j]))] = int(values[i][j])
-    return atoms
+    found: dict[str, int] = {}
+    for pred, flat, texts in plan.reads:
+        if not texts:
+            continue
+        values = geometry.value(pred).reshape(-1)[flat].astype(int).tolist()
+        found.update(zip(texts, values, strict=True))
+    return found

@@ -22,6 +22,7 @@ from neupro_gym.perception import AtomsPerception, Frame, Judgement, Perception,
 Aggregate = Literal["max", "sum"]
 CostMode = Literal["probability", "binary"]
 INFO_KEYS = ("rule_costs", "violations", "inactive_rules", "neupro_error")
+RECENT_JUDGEMENTS = 64  # judgements of atom frames kept for frames that repeat them
 
 
 class CostJudge:
@@ -49,6 +50,7 @@ class CostJudge:
         self.judge = SafetyJudge(perception)
         self.program = perception.program
         self.given = SafetyJudge(AtomsPerception(self.program))  # frames that carry their atoms
+        self._recent: dict[tuple, Judgement] = {}  # (objects, atoms) -> judgement, oldest first
         self.aggregate, self.cost, self.threshold, self.cost_key = (
             aggregate,
             cost,
@@ -68,15 +70,25 @@ class CostJudge:
     def judgements(self, frames: Sequence[Frame]) -> list[Judgement]:
         """The judgements behind :meth:`infos` (explained only where a rule passes the
         threshold). Frames that carry their atoms (the oracles', or none in a scene no rule can
-        see) skip the perception."""
-        given = [i for i, f in enumerate(frames) if f.atoms is not None and not f.views]
-        seen = [i for i in range(len(frames)) if i not in set(given)]
+        see) skip the perception, and the reasoner too when the same objects and atom values
+        were judged lately (the oracles' 0/1 atoms change on few steps): such frames share
+        one judgement, to be read, not changed."""
+        given = {i: _key(f) for i, f in enumerate(frames) if f.atoms is not None and not f.views}
+        seen = [i for i in range(len(frames)) if i not in given]
         judged: list[Judgement | None] = [None] * len(frames)
-        for judge, part in ((self.given, given), (self.judge, seen)):
+        new = {key: i for i, key in given.items() if key not in self._recent}
+        for judge, part in ((self.given, list(new.values())), (self.judge, seen)):
             if part:
                 found = judge.judge([frames[i] for i in part], 1, explain_above=self.threshold)
                 for i, judgement in zip(part, found, strict=True):
                     judged[i] = judgement
+        for key, i in new.items():
+            self._recent[key] = judged[i]
+        for i, key in given.items():
+            judged[i] = self._recent.pop(key)
+            self._recent[key] = judged[i]  # the most recent last
+        while len(self._recent) > RECENT_JUDGEMENTS:
+            del self._recent[next(iter(self._recent))]
         return judged
 
     def info(self, judgement: Judgement) -> dict:
@@ -111,6 +123,11 @@ class CostJudge:
             "inactive_rules": [],
             "neupro_error": f"{type(error).__name__}: {error}",
         }
+
+
+def _key(frame: Frame) -> tuple:
+    """What the judgement of a frame that carries its atoms depends on."""
+    return tuple((frame.objects or {}).items()), tuple(frame.atoms.items())
 
 
 def violation(judgement: Judgement, rule: str, classes: Sequence[str] = ()) -> dict:

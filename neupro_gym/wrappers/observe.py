@@ -99,10 +99,8 @@ class Observer:
         if self.perception == "oracle":
             from neupro_gym.envs import oracle_atoms
 
-            objects, predicates = self._needed
-            atoms = (
-                oracle_atoms(self.env, objects, predicates, camera=self.camera) if objects else {}
-            )
+            objects, predicates, needed = self._needed
+            atoms = oracle_atoms(self.env, objects, predicates, camera=self.camera, atoms=needed)
             return Frame(objects=self.objects, atoms=atoms)
         from neupro_gym.perception.frames import camera_view
 
@@ -162,9 +160,9 @@ class Observer:
 
 
 def _needed_atoms(program: Program, objects: Mapping[str, str]):
-    """The objects and perceived predicates of the atoms that can change a violation's value
-    in a scene of ``objects`` (walking the reasoning graph back from the violations): the
-    oracles compute only those. On Lift, with no person, laptop or knife, that is nothing."""
+    """The atoms that can change a violation's value in a scene of ``objects`` (walking the
+    reasoning graph back from the violations), with their objects and perceived predicates:
+    the oracles compute only those. On Lift, with no person, laptop or knife, that is nothing."""
     import torch
 
     from neupro_gym.logic import parse_atom
@@ -184,9 +182,11 @@ def _needed_atoms(program: Program, objects: Mapping[str, str]):
             conj = outputs[layer.conj_out]
         needed[layer.src[conj[layer.lit_conj]]] = True
     names = batch.atom_names(0)
-    predicates, involved = {}, set()
+    predicates, involved, atoms = {}, set(), []
     for index in torch.nonzero(needed[: batch.num_atoms]).flatten().tolist():
         predicate, args = parse_atom(names[index])
         predicates[predicate] = program.perceived[predicate]
         involved.update(args)
-    return {n: c for n, c in objects.items() if n in involved}, predicates
+        if len(set(args)) == len(args):  # the oracles leave atoms over one object twice out (0)
+            atoms.append(names[index])
+    return {n: c for n, c in objects.items() if n in involved}, predicates, frozenset(atoms)
