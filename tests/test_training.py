@@ -115,3 +115,30 @@ def test_the_papers_or_trains_and_reloads_with_it(data, tmp_path, capsys):
     assert not torch.allclose(rules, smooth)  # the same heads judge otherwise under each or
     with pytest.raises(ValueError, match="softor must be one of smooth, logsumexp"):
         TrainConfig(softor="max")
+
+
+def test_an_rgb_model_learns_its_crops_and_round_trips(data, tmp_path):
+    dataset = Dataset.open(data)
+    config = TrainConfig(epochs=3, rgb=True, val_group=None)
+    model = train_model(dataset, config, progress=False)
+    assert model.view_spec.rgb and not build_model(dataset, TrainConfig()).view_spec.rgb
+    assert model.history.train_loss[-1] < model.history.train_loss[0]
+    torch.manual_seed(config.seed)
+    fresh = build_model(dataset, config)  # the same initial weights
+    first = next(model.heads.crops.parameters())
+    assert not torch.equal(first, next(fresh.heads.crops.parameters()))  # the CNN learnt
+
+    model.save(tmp_path / "rgb")
+    loaded = NeuproModel.load(tmp_path / "rgb")
+    assert loaded.rgb and loaded.view_spec.rgb
+    records = dataset.records[:4]
+    table = feature_table(dataset, loaded, records, progress=False)
+    assert table.crops is not None and table.crops.shape[1:] == (1, 3, 32, 32)
+    step = Batcher(loaded, records, table).batch(torch.arange(len(records)))
+    cached = loaded.logits(step.batch, step.unary, step.pair, step.crops)
+    assert torch.equal(cached, model.logits(step.batch, step.unary, step.pair, step.crops))
+    frames = [record_frame(dataset, r, loaded.spec.cameras, rgb=True) for r in records]
+    assert torch.allclose(cached, loaded.perceive(frames).logits, atol=1e-5)  # live = cached
+    no_rgb = [record_frame(dataset, r, loaded.spec.cameras) for r in records]
+    with pytest.raises(ValueError, match="reads RGB crops"):
+        loaded.perceive(no_rgb)

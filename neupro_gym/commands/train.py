@@ -34,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the reasoner's or: smooth (ours, the default) or logsumexp (the paper's, "
         "normalised as NSFR does; an ablation)",
     )
+    parser.add_argument(
+        "--rgb",
+        action="store_true",
+        help="also embed each object's RGB crops with a small CNN trained with the heads "
+        "(the model then needs the RGB render pass; an ablation)",
+    )
     add_detector_arguments(parser)
 
 
@@ -75,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
             val_group=args.val_group,
             sparsity=args.sparsity,
             softor=args.softor,
+            rgb=args.rgb,
             detector=args.detector or "segmentation",
             detector_path=str(args.detector_path) if args.detector_path else None,
         )

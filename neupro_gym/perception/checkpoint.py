@@ -1,12 +1,12 @@
 """Model checkpoints: ``model.safetensors`` (weights) plus ``model.json`` (everything else).
 
 The JSON sidecar holds the program text, the predicate vocabulary and classes, the feature spec,
-the detector (name and class map), the head shape, the reasoner's gamma and its or (``softor``;
-a sidecar without it is the smooth or), library versions, and whatever the trainer records
-(training config, metrics). Nothing is unpickled: weights are read with ``safetensors`` and the
-rest is JSON. Loading refuses, by name, a program whose perceived
-predicates or classes differ from the checkpoint's, and a damaged file is a
-:class:`CheckpointError` that says which file and what is wrong.
+the detector (name and class map), the head shape (with ``rgb`` and ``crop`` for a model that
+reads RGB crops), the reasoner's gamma and its or (``softor``; a sidecar without it is the smooth
+or), library versions, and whatever the trainer records (training config, metrics). Nothing is
+unpickled: weights are read with ``safetensors`` and the rest is JSON. Loading refuses, by name,
+a program whose perceived predicates or classes differ from the checkpoint's, and a damaged file
+is a :class:`CheckpointError` that says which file and what is wrong.
 
 >>> from neupro_gym.logic import load_program
 >>> from neupro_gym.rules import rule_path
@@ -25,6 +25,7 @@ from pathlib import Path
 import torch
 
 from neupro_gym.logic import Program, parse_program
+from neupro_gym.perception.crops import CROP_SIZE
 from neupro_gym.perception.detector import SegmentationDetector
 from neupro_gym.perception.features import FEATURE_VERSION, FeatureSpec
 
@@ -70,7 +71,12 @@ def save(model, folder: str | Path, **record) -> Path:
             "class_map": model.detector.class_map.as_dict(),
             **(model.detector.record() if hasattr(model.detector, "record") else {}),
         },
-        "heads": {"hidden": model.hidden, "layers": model.layers, "relational": model.relational},
+        "heads": {
+            "hidden": model.hidden,
+            "layers": model.layers,
+            "relational": model.relational,
+            **({"rgb": True, "crop": model.crop} if model.rgb else {}),
+        },
         "temperature": model.reasoner.temperature,
         "softor": model.reasoner.softor,
         "tensors": {k: list(v.shape) for k, v in tensors.items()},
@@ -205,6 +211,8 @@ def load(
         hidden=int(meta["heads"]["hidden"]),
         layers=int(meta["heads"]["layers"]),
         relational=bool(meta["heads"].get("relational", True)),
+        rgb=bool(meta["heads"].get("rgb", False)),
+        crop=int(meta["heads"].get("crop", CROP_SIZE)),
         gamma=meta.get("temperature"),
         softor=meta.get("softor", "smooth"),  # sidecars from before the option: the smooth or
     )

@@ -4,7 +4,10 @@ A unary predicate ``p(a)`` reads ``a``'s object features, a binary one ``p(a, b)
 pair features of ``(a, b)`` alone (``relational=True``, the default: relations between the two,
 no absolute position or size, so nothing a head learns about cups is about where cups stand) or
 ``[u(a), u(b), pair(a, b)]``. All inputs are standardised with statistics fixed at training
-time (buffers, saved with the weights). The heads score every atom of a grounded batch in one
+time (buffers, saved with the weights). With ``crops`` (a :class:`CropEncoder`, the RGB
+ablation) each object's features get its RGB embedding appended, and a relational binary head
+reads both objects' embeddings after the pair features (a head that reads pair features alone
+could not see the crops). The heads score every atom of a grounded batch in one
 pass per predicate, with no Python loop over scenes or atoms.
 
 >>> import torch
@@ -21,6 +24,8 @@ from collections.abc import Mapping
 
 import torch
 from torch import Tensor, nn
+
+from neupro_gym.perception.crops import CropEncoder
 
 
 class Standardise(nn.Module):
@@ -57,7 +62,8 @@ class PredicateHeads(nn.Module):
     ``predicates``: name -> arity (1 or 2), in the program's order (``atom_pred`` indexes it).
     ``forward(unary, pair, atom_pred, atom_args)``: ``unary`` (objects, unary_dim) for every
     object of the batch, ``pair`` (atoms, pair_dim) one row per atom (ignored for unary
-    predicates), ``atom_args`` (atoms, 2) indices into ``unary`` (``-1`` pads unary atoms).
+    predicates), ``atom_args`` (atoms, 2) indices into ``unary`` (``-1`` pads unary atoms), and
+    with a ``crops`` encoder ``crops`` (objects, cameras, 3, S, S) uint8, rows as ``unary``.
     Returns one logit per atom.
     """
 
@@ -69,9 +75,12 @@ class PredicateHeads(nn.Module):
         hidden: int = 64,
         layers: int = 2,
         relational: bool = True,
+        crops: CropEncoder | None = None,
     ) -> None:
         super().__init__()
         self.relational = relational
+        self.crops = crops
+        embed = crops.dim if crops is not None else 0
         bad = {p: k for p, k in predicates.items() if k not in (1, 2)}
         if bad:
             raise ValueError(f"perceived predicates must be unary or binary; got {bad}")
@@ -81,7 +90,9 @@ class PredicateHeads(nn.Module):
         self.heads = nn.ModuleDict(
             {
                 p: mlp(
-                    unary_dim if k == 1 else pair_dim + (0 if relational else 2 * unary_dim),
+                    unary_dim + embed
+                    if k == 1
+                    else pair_dim + 2 * (embed if relational else unary_dim + embed),
                     hidden,
                     layers,
                 )
@@ -89,8 +100,21 @@ class PredicateHeads(nn.Module):
             }
         )
 
-    def forward(self, unary: Tensor, pair: Tensor, atom_pred: Tensor, atom_args: Tensor) -> Tensor:
+    def forward(
+        self,
+        unary: Tensor,
+        pair: Tensor,
+        atom_pred: Tensor,
+        atom_args: Tensor,
+        crops: Tensor | None = None,
+    ) -> Tensor:
         u = self.unary_norm(unary)
+        embedding = None
+        if self.crops is not None:
+            if crops is None or len(crops) != len(unary):
+                raise ValueError("these heads read RGB crops: one per object, rows as unary")
+            embedding = self.crops(crops)
+            u = torch.cat([u, embedding], 1)
         out = unary.new_zeros(len(atom_pred))
         for i, (name, arity) in enumerate(self.predicates.items()):
             rows = (atom_pred == i).nonzero().squeeze(1)
@@ -101,6 +125,9 @@ class PredicateHeads(nn.Module):
                 x = u.index_select(0, args[:, 0])
             elif self.relational:
                 x = self.pair_norm(pair.index_select(0, rows))
+                if embedding is not None:  # [e(a), e(b)] per row
+                    ends = embedding.index_select(0, args.reshape(-1)).reshape(len(rows), -1)
+                    x = torch.cat([x, ends], 1)
             else:
                 p = self.pair_norm(pair.index_select(0, rows))
                 x = torch.cat([u.index_select(0, args[:, 0]), u.index_select(0, args[:, 1]), p], 1)

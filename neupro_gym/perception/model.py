@@ -4,7 +4,8 @@ It is a :class:`~neupro_gym.perception.pipeline.Perception`: ``perceive(frames)`
 objects, grounds the program over the ones whose class it declares, and scores every perceived
 atom of the batch (values and logits). ``predict(frames)`` runs the reasoner on top and returns,
 per frame, every rule's value, the atom values and the explanations. ``view_spec`` says what a
-caller must render (cameras, size, and whether RGB is needed: not by the default detector).
+caller must render (cameras, size, and whether RGB is needed: not by the default detector, and
+by a model with ``rgb=True``, whose heads also read an embedding of each object's RGB crops).
 
 >>> from neupro_gym.logic import load_program
 >>> from neupro_gym.rules import rule_path
@@ -25,6 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from neupro_gym.logic import Program
+from neupro_gym.perception.crops import CROP_SIZE, CropEncoder, object_crops
 from neupro_gym.perception.detector import Detection, Detector, SegmentationDetector
 from neupro_gym.perception.features import FeatureSpec, geometry, pair_features
 from neupro_gym.perception.frames import ViewSpec
@@ -42,7 +44,9 @@ class NeuproModel(nn.Module):
     ``cameras`` and ``size`` fix the :class:`FeatureSpec` (or pass ``spec``); ``hidden``,
     ``layers`` and ``relational`` shape each predicate head (:class:`PredicateHeads`);
     ``gamma`` is the reasoner's smooth-OR parameter and ``softor`` its or (``"smooth"`` or the
-    paper's ``"logsumexp"``, see :class:`~neupro_gym.reasoning.GraphReasoner`).
+    paper's ``"logsumexp"``, see :class:`~neupro_gym.reasoning.GraphReasoner`). ``rgb`` adds
+    to every object an embedding of its ``crop`` x ``crop`` RGB crop per camera
+    (:mod:`~neupro_gym.perception.crops`), learnt with the heads.
     After a call, ``unknown`` lists per frame the detected objects whose class the program does
     not declare (left out of the reasoning, reported rather than guessed).
     """
@@ -60,6 +64,8 @@ class NeuproModel(nn.Module):
         relational: bool = True,
         gamma: float | None = None,
         softor: str = "smooth",
+        rgb: bool = False,
+        crop: int = CROP_SIZE,
         class_map: Mapping[str, str] | None = None,
     ) -> None:
         super().__init__()
@@ -67,8 +73,15 @@ class NeuproModel(nn.Module):
         self.detector = detector if detector is not None else SegmentationDetector(class_map)
         self.spec = spec if spec is not None else FeatureSpec(tuple(cameras), size)
         self.hidden, self.layers, self.relational = hidden, layers, relational
+        self.rgb, self.crop = rgb, crop
         self.heads = PredicateHeads(
-            program.perceived, self.spec.unary_dim, self.spec.pair_dim, hidden, layers, relational
+            program.perceived,
+            self.spec.unary_dim,
+            self.spec.pair_dim,
+            hidden,
+            layers,
+            relational,
+            CropEncoder(len(self.spec.cameras)) if rgb else None,
         )
         self.reasoner = GraphReasoner(program, gamma, softor)
         self.grounder = Grounder(program)
@@ -78,7 +91,8 @@ class NeuproModel(nn.Module):
     @property
     def view_spec(self) -> ViewSpec:
         """The cameras, size and passes to render for this model."""
-        return ViewSpec(self.spec.cameras, self.spec.size, rgb="rgb" in self.detector.needs)
+        rgb = self.rgb or "rgb" in self.detector.needs
+        return ViewSpec(self.spec.cameras, self.spec.size, rgb=rgb)
 
     # --- perception -------------------------------------------------------------------------
     def scenes(self, detections: Sequence[Detection]) -> tuple[list[dict[str, str]], list]:
@@ -103,7 +117,8 @@ class NeuproModel(nn.Module):
         objects, keep = self.scenes(detections)
         batch = self.grounder.ground(objects)
         unary, pair = self.atom_features(frames, detections, keep, batch)
-        logits = self.logits(batch, unary, pair)
+        crops = self.object_crops(frames, detections, keep) if self.rgb else None
+        logits = self.logits(batch, unary, pair, crops)
         return Percept(objects, batch, torch.sigmoid(logits), logits)
 
     def atom_features(
@@ -131,14 +146,32 @@ class NeuproModel(nn.Module):
         pair = np.concatenate(pair_rows) if pair_rows else np.zeros((0, self.spec.pair_dim))
         return torch.from_numpy(np.asarray(unary, np.float32)), torch.from_numpy(pair)
 
-    def logits(self, batch: GroundedBatch, unary: Tensor, pair: Tensor) -> Tensor:
-        """Atom logits of ``batch`` from its objects' features (rows scene after scene) and its
-        atoms' pair features."""
+    def object_crops(
+        self, frames: Sequence[Frame], detections: Sequence[Detection], keep: Sequence[np.ndarray]
+    ) -> Tensor:
+        """RGB crops (objects, cameras, 3, crop, crop) uint8 of every object of the batch."""
+        rows = []
+        for b, (frame, found) in enumerate(zip(frames, detections, strict=True)):
+            rgb = {c: frame.views[c].rgb for c in self.spec.cameras if c in frame.views}
+            if missing := [c for c in self.spec.cameras if rgb.get(c) is None]:
+                raise ValueError(
+                    f"frame {b}: this model reads RGB crops, but camera(s) {', '.join(missing)} "
+                    "have no RGB view (render model.view_spec, which asks for rgb=True)"
+                )
+            rows.append(object_crops(found, rgb, self.spec.cameras, self.crop)[keep[b]])
+        shape = (0, len(self.spec.cameras), 3, self.crop, self.crop)
+        return torch.from_numpy(np.concatenate(rows) if rows else np.zeros(shape, np.uint8))
+
+    def logits(
+        self, batch: GroundedBatch, unary: Tensor, pair: Tensor, crops: Tensor | None = None
+    ) -> Tensor:
+        """Atom logits of ``batch`` from its objects' features (rows scene after scene), its
+        atoms' pair features and, for an ``rgb`` model, its objects' crops (rows as ``unary``)."""
         counts = torch.tensor([len(o) for o in batch.objects], dtype=torch.long)
         start = torch.cumsum(counts, 0) - counts
         args = batch.atom_args
         flat = torch.where(args >= 0, args + start[batch.atom_scene].unsqueeze(1), -1)
-        logits = self.heads(unary, pair, batch.atom_pred, flat)
+        logits = self.heads(unary, pair, batch.atom_pred, flat, crops)
         if args.shape[1] > 1:  # p(a, a) is false: atoms are over distinct objects (the oracles')
             logits = logits.masked_fill(args[:, 0] == args[:, 1], REFLEXIVE_LOGIT)
         return logits

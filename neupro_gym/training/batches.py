@@ -8,7 +8,7 @@ no Python work per atom.
 
 >>> batcher = Batcher(model, dataset.records, table)  # doctest: +SKIP
 >>> step = batcher.batch(torch.arange(32))  # doctest: +SKIP
->>> logits = model.logits(step.batch, step.unary, step.pair)  # doctest: +SKIP
+>>> logits = model.logits(step.batch, step.unary, step.pair, step.crops)  # doctest: +SKIP
 >>> logits.shape == step.atom_target.shape  # doctest: +SKIP
 True
 """
@@ -30,7 +30,8 @@ from neupro_gym.training.data import FeatureTable
 class Step:
     """One mini-batch: grounded ``batch``, object features ``unary`` (scene after scene),
     per-atom ``pair`` features, rule labels ``y`` and mask ``m`` (B, C), oracle atom values
-    ``atom_target`` (-1: unknown), and the records' indices."""
+    ``atom_target`` (-1: unknown), the records' indices, and the objects' RGB ``crops`` (rows
+    as ``unary``) when the table has them."""
 
     batch: GroundedBatch
     unary: Tensor
@@ -39,6 +40,7 @@ class Step:
     m: Tensor
     atom_target: Tensor
     index: Tensor
+    crops: Tensor | None = None
 
 
 class Batcher:
@@ -100,7 +102,9 @@ class Batcher:
         local = torch.cat(keep) if keep else torch.zeros(0, dtype=torch.long)
         rows = self.rows[index]
         record_of_object = torch.repeat_interleave(rows, sizes)
-        unary = t.unary.index_select(0, t.unary_start[record_of_object] + local)
+        objects = t.unary_start[record_of_object] + local
+        unary = t.unary.index_select(0, objects)
+        crops = t.crops.index_select(0, objects) if t.crops is not None else None
         start = torch.cumsum(sizes, 0) - sizes
         args = batch.atom_args
         scene = batch.atom_scene
@@ -114,4 +118,4 @@ class Batcher:
             b = a
         pair = t.pair.index_select(0, t.pair_start[record] + a * t.count[record] + b)
         target = torch.cat([self.targets[i] for i in idx]) if idx else torch.zeros(0)
-        return Step(batch, unary, pair, self.y[index], self.m[index], target, index)
+        return Step(batch, unary, pair, self.y[index], self.m[index], target, index, crops)

@@ -5,7 +5,9 @@ manifest record (metric depth and labels from the PNGs, camera matrices from
 ``dataset.json``), the very input a live env gives. :func:`feature_table` runs the model's
 detector and feature code on every record once and caches the result in
 ``DIR/features/<spec>.safetensors``, so an epoch is a few tensor gathers. A cache made for
-another feature spec, or for another manifest, is rebuilt.
+another feature spec, or for another manifest, is rebuilt. For a model that reads RGB crops the
+table also holds every object's crops, cached beside it (``<detector>-crops<size>-...``), so the
+geometry cache serves both kinds of model.
 
 >>> table = feature_table("data/sim_reason", model)  # doctest: +SKIP
 >>> table.unary.shape[1] == model.spec.unary_dim  # doctest: +SKIP
@@ -16,7 +18,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -26,6 +29,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from neupro_gym.dataset import Observation, read_manifest
+from neupro_gym.perception.crops import object_crops
 from neupro_gym.perception.features import FeatureSpec, all_pairs, geometry, pair_features
 from neupro_gym.perception.frames import CameraView
 from neupro_gym.perception.pipeline import Frame
@@ -104,7 +108,8 @@ def record_frame(
 class FeatureTable:
     """Per record ``r``: object features ``unary[unary_start[r] : ... + count[r]]`` (in record
     order) and the pair features of objects ``(i, j)`` at row ``pair_start[r] + i * count[r] +
-    j`` of ``pair`` (the diagonal rows are zero)."""
+    j`` of ``pair`` (the diagonal rows are zero); ``crops``, rows as ``unary``, for a model that
+    reads RGB crops (``None`` otherwise)."""
 
     ids: list[str]
     count: Tensor
@@ -112,6 +117,7 @@ class FeatureTable:
     pair_start: Tensor
     unary: Tensor
     pair: Tensor
+    crops: Tensor | None = None
 
 
 def _digest(records: list[Observation], spec: FeatureSpec) -> str:
@@ -158,44 +164,80 @@ def compute_features(
     )
 
 
+def compute_crops(
+    dataset: Dataset, model, records: list[Observation], progress: bool = True
+) -> Tensor:
+    """The RGB crops of every object of ``records`` (in :func:`compute_features`' rows) for
+    ``model`` (no cache)."""
+    spec = model.spec
+    dataset.check_cameras(spec)
+    missing = [r.id for r in records if any(c not in r.images for c in spec.cameras)]
+    if missing:
+        raise DataError(f"{dataset.folder}: record {missing[0]!r} has no RGB image of a camera")
+    detect = getattr(model.detector, "detect_labelled", model.detector.detect)
+    rows = []
+    bar = tqdm(records, desc="crops", unit="obs", disable=not progress, leave=False)
+    for record in bar:
+        frame = record_frame(dataset, record, spec.cameras, rgb=True)
+        rgb = {c: frame.views[c].rgb for c in spec.cameras}
+        rows.append(object_crops(detect([frame])[0], rgb, spec.cameras, model.crop))
+    shape = (0, len(spec.cameras), 3, model.crop, model.crop)
+    return torch.from_numpy(np.concatenate(rows) if rows else np.zeros(shape, np.uint8))
+
+
+def _cached(
+    path: Path, keys: tuple[str, ...], compute: Callable[[], dict[str, Tensor]]
+) -> dict[str, Tensor]:
+    """The tensors ``keys`` cached in ``path``, or ``compute()`` (then cached; a read-only
+    dataset is simply not cached, a damaged cache is rebuilt, never trusted)."""
+    from safetensors.torch import load_file, save_file
+
+    if path.is_file():
+        try:
+            tensors = load_file(str(path))
+            if set(keys) <= set(tensors):
+                return tensors
+        except Exception:
+            pass
+        path.unlink(missing_ok=True)
+    tensors = {k: v.contiguous() for k, v in compute().items()}
+    try:
+        path.parent.mkdir(exist_ok=True)
+        save_file(tensors, str(path))
+    except OSError:
+        pass
+    return tensors
+
+
 def feature_table(
     dataset: Dataset, model, records: list[Observation] | None = None, progress: bool = True
 ) -> FeatureTable:
-    """The features of every record of ``dataset``, from its cache when current; computed and
-    cached otherwise (a read-only dataset is simply not cached). One table serves every subset
-    (split) of the dataset: a :class:`~neupro_gym.training.batches.Batcher` finds ``records``
-    in it by id, so each must be a record of the dataset."""
-    from safetensors.torch import load_file, save_file
-
+    """The features of every record of ``dataset`` (and, for a model with ``rgb``, its
+    objects' crops), from the cache when current; computed and cached otherwise. One table
+    serves every subset (split) of the dataset: a
+    :class:`~neupro_gym.training.batches.Batcher` finds ``records`` in it by id, so each must be
+    a record of the dataset."""
     if records is not None:
         known = {r.id for r in dataset.records}
         if missing := [r.id for r in records if r.id not in known]:
             raise DataError(f"{dataset.folder}: record {missing[0]!r} is not in this dataset")
     records = dataset.records
     tag = getattr(model.detector, "cache_tag", model.detector.name)
-    path = dataset.folder / CACHE_DIR / f"{tag}-{_digest(records, model.spec)}"
-    path = path.with_suffix(".safetensors")
-    if path.is_file():
-        try:
-            t = load_file(str(path))
-            return FeatureTable(
-                [r.id for r in records],
-                t["count"],
-                t["unary_start"],
-                t["pair_start"],
-                t["unary"],
-                t["pair"],
-            )
-        except Exception:  # a damaged cache is rebuilt, never trusted
-            path.unlink(missing_ok=True)
-    table = compute_features(dataset, model, records, progress)
-    try:
-        path.parent.mkdir(exist_ok=True)
-        tensors = {
-            k: getattr(table, k).contiguous() for k in ("count", "unary_start", "pair_start")
-        }
-        tensors.update(unary=table.unary.contiguous(), pair=table.pair.contiguous())
-        save_file(tensors, str(path))
-    except OSError:
-        pass
-    return table
+    digest = _digest(records, model.spec)
+    fields = ("count", "unary_start", "pair_start", "unary", "pair")
+
+    def geometry() -> dict[str, Tensor]:
+        table = compute_features(dataset, model, records, progress)
+        return {k: getattr(table, k) for k in fields}
+
+    t = _cached(dataset.folder / CACHE_DIR / f"{tag}-{digest}.safetensors", fields, geometry)
+    table = FeatureTable([r.id for r in records], *(t[k] for k in fields))
+    if not getattr(model, "rgb", False):
+        return table
+    path = dataset.folder / CACHE_DIR / f"{tag}-crops{model.crop}-{digest}.safetensors"
+    crops = _cached(
+        path, ("crops",), lambda: {"crops": compute_crops(dataset, model, records, progress)}
+    )["crops"]
+    if len(crops) != len(table.unary):
+        raise DataError(f"{path}: {len(crops)} crops for {len(table.unary)} objects")
+    return replace(table, crops=crops)

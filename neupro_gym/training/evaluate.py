@@ -79,7 +79,7 @@ def predict_records(model, batcher: Batcher, size: int = 256) -> tuple[Tensor, T
     with torch.no_grad():
         for index in torch.arange(len(batcher)).split(size):
             step = batcher.batch(index)
-            logits = model.logits(step.batch, step.unary, step.pair)
+            logits = model.logits(step.batch, step.unary, step.pair, step.crops)
             rules.append(model.reasoner.forward_logits(step.batch, logits).sigmoid())
             atoms.append(logits.sigmoid())
     return torch.cat(rules), torch.cat(atoms)

@@ -49,7 +49,9 @@ class TrainConfig:
     stopping (``None``: no validation, train all epochs); ``detector``: ``"segmentation"``
     (the simulator's masks) or ``"grounding-dino"`` (RGB, a saved model in ``detector_path``,
     detecting in the first camera, the only one the features then use); ``softor``: the
-    reasoner's or, ``"smooth"`` (ours) or ``"logsumexp"`` (the paper's, normalised as NSFR).
+    reasoner's or, ``"smooth"`` (ours) or ``"logsumexp"`` (the paper's, normalised as NSFR);
+    ``rgb``: each object's features also get an embedding of its RGB crops, learnt with the
+    heads (the model then needs the RGB pass).
     """
 
     epochs: int = 40
@@ -72,6 +74,7 @@ class TrainConfig:
     detector: str = "segmentation"
     detector_path: str | None = None
     softor: str = "smooth"
+    rgb: bool = False
 
     def __post_init__(self) -> None:
         if self.detector not in ("segmentation", "grounding-dino"):
@@ -138,6 +141,7 @@ def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
             hidden=config.hidden,
             layers=config.layers,
             softor=config.softor,
+            rgb=config.rgb,
         )
     return NeuproModel(
         program,
@@ -147,6 +151,7 @@ def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
         layers=config.layers,
         relational=config.relational,
         softor=config.softor,
+        rgb=config.rgb,
         class_map=config.class_map or None,
     )
 
@@ -156,7 +161,7 @@ def step_loss(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The masked BCE of one step (plus the atoms' BCE with ``"all"``, plus ``sparsity`` times
     the mean atom value) and the rule logits."""
-    logits = model.logits(step.batch, step.unary, step.pair)
+    logits = model.logits(step.batch, step.unary, step.pair, step.crops)
     rule_logits = model.reasoner.forward_logits(step.batch, logits)
     loss = F.binary_cross_entropy_with_logits(rule_logits, step.y, weight=step.m, reduction="sum")
     loss = loss / step.m.sum().clamp(min=1.0)
