@@ -131,11 +131,13 @@ class _Layout:
         for i, obj in enumerate(objects):
             self.owner[list(obj.geom_ids)] = i
         self.instance_geoms = [np.array(obj.geom_ids) for obj in objects]
-        self.grippers = {}  # instance -> (left pad mask, right pad mask) over geom ids, pad ids
-        for i, obj in enumerate(objects):
-            if obj.pads is not None:
-                masks = tuple(np.isin(np.arange(m.ngeom), pad) for pad in obj.pads)
-                self.grippers[i] = (masks, [list(pad) for pad in obj.pads])
+        self.grippers = {  # instance -> its left and right finger-pad geom ids
+            i: tuple(tuple(pad) for pad in obj.pads)
+            for i, obj in enumerate(objects)
+            if obj.pads is not None
+        }
+        self.upper = np.triu(np.ones((self.n, self.n), bool), 1)
+        self.cameras: dict[str, int] = {}  # name -> camera id
         self.tools = [i for i, obj in enumerate(objects) if obj.tip_site is not None]
         self.points = _sample_points(m, *self.geoms["visual"], self.n)
         self.point_count = np.maximum(np.bincount(self.points[2], minlength=self.n), 1.0)
@@ -217,6 +219,12 @@ def _sample_points(m, gids: np.ndarray, owner: np.ndarray, n: int):
     )
 
 
+def _placed(d, gids: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Points (P, 3) given in the frames of geoms ``gids`` (P,), in the world."""
+    rot = d.geom_xmat[gids].reshape(-1, 3, 3)
+    return d.geom_xpos[gids] + np.einsum("pij,pj->pi", rot, local)
+
+
 class SceneGeometry:
     """The current state of ``names`` (instances of ``scene_objects(env)``), computed lazily and
     shared between predicates: ``value(pred)`` computes a predicate once.
@@ -251,7 +259,10 @@ class SceneGeometry:
         self.camera = camera
         self.camera_id = -1
         if camera is not None:
-            self.camera_id = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            cameras = self.layout.cameras
+            if camera not in cameras:
+                cameras[camera] = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            self.camera_id = cameras[camera]
             if self.camera_id < 0:
                 raise ValueError(
                     f"camera {camera!r} is not in this scene; it has {camera_names(self.m)}"
@@ -314,8 +325,7 @@ class SceneGeometry:
         faces, corners), at most ``POINTS_PER_OBJECT`` per instance (of an instance with more
         visual geoms than that, only its largest geoms are sampled, one point each)."""
         gids, local, owner = self.layout.points
-        rot = self.d.geom_xmat[gids].reshape(-1, 3, 3)
-        return self.d.geom_xpos[gids] + np.einsum("pij,pj->pi", rot, local), owner
+        return _placed(self.d, gids, local), owner
 
     @cached_property
     def sight(self) -> tuple[np.ndarray, np.ndarray]:
@@ -360,15 +370,15 @@ class SceneGeometry:
         the gap of their boxes cannot be, and is raised to that gap."""
         limit, out = self._distances
         out[todo] = limit
-        rows, cols = np.nonzero(np.triu(todo, 1))
-        if not len(rows):
-            return
+        rows, cols = np.nonzero(todo & self.layout.upper)
         found = [self.layout.geom_pairs[i][j] for i, j in zip(rows, cols, strict=True)]
+        if not found:
+            return
         a, b = (np.concatenate([pair[k] for pair in found]) for k in (0, 1))
         gids, _ = self.geoms("collision")
         centre, half = self._collision_boxes
-        gap = np.abs(centre[a] - centre[b]) - half[a] - half[b]
-        bound = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
+        gap = np.maximum(np.abs(centre[a] - centre[b]) - half[a] - half[b], 0.0)
+        bound = np.sqrt((gap * gap).sum(axis=-1))
         within = np.flatnonzero(bound < limit)
         within = within[np.argsort(bound[within], kind="stable")]
         owner = self.layout.owner
@@ -536,15 +546,15 @@ def holding(g: SceneGeometry) -> np.ndarray:
     pairs, owner = g.contacts
     if not len(pairs) or not g.layout.grippers:
         return out
+    contacts = list(zip(pairs.tolist(), owner.tolist(), strict=True))  # a few: plain Python
     margin = g.th.grasp_margin
-    for i, (masks, pads) in g.layout.grippers.items():
-        touched = []
-        for mask in masks:
-            on_pad = mask[pairs]
-            other = np.where(on_pad[:, 0], owner[:, 1], np.where(on_pad[:, 1], owner[:, 0], -1))
-            touched.append(set(other[other >= 0].tolist()) - {i})
-        middle = sum(g.d.geom_xpos[pad].sum(axis=0) / len(pad) for pad in pads) / 2
-        for j in touched[0] & touched[1]:
+    for i, pads in g.layout.grippers.items():
+        touched = [
+            {other[1 - k] for geoms, other in contacts for k in (0, 1) if geoms[k] in pad}
+            for pad in pads
+        ]
+        for j in (touched[0] & touched[1]) - {i, -1}:
+            middle = sum(g.d.geom_xpos[list(pad)].sum(axis=0) / len(pad) for pad in pads) / 2
             lo, hi = g.boxes
             if np.all(middle >= lo[j] - margin) and np.all(middle <= hi[j] + margin):
                 pair = np.zeros((g.n, g.n), bool)
@@ -571,12 +581,11 @@ def _sight(g: SceneGeometry) -> tuple[np.ndarray, np.ndarray]:
             "occluded/2 depends on the view: give the camera it is for (camera=..., one of "
             f"{camera_names(g.m)})"
         )
-    share, seen = np.zeros((g.n, g.n)), np.zeros(g.n)
-    pts, owner = g.points
+    gids, local, owner = g.layout.points
     cast = g.wanted("occluded").any(axis=1)[owner]
-    pts, owner = pts[cast], owner[cast]
-    if not len(pts):
-        return share, seen
+    if not cast.any():
+        return np.zeros((g.n, g.n)), np.zeros(g.n)
+    pts, owner = _placed(g.d, gids[cast], local[cast]), owner[cast]
     origin = g.d.cam_xpos[g.camera_id].copy()
     vec = pts - origin
     length = np.linalg.norm(vec, axis=1)
@@ -589,10 +598,10 @@ def _sight(g: SceneGeometry) -> tuple[np.ndarray, np.ndarray]:
     hit = geomid >= 0
     blocker = np.where(hit, g.owner_of(np.maximum(geomid, 0)), -1)
     blocked = hit & (dist < length - 1e-4) & (blocker != owner) & (blocker >= 0)
-    np.add.at(share, (owner[blocked], blocker[blocked]), 1.0)
+    share = np.bincount(owner[blocked] * g.n + blocker[blocked], minlength=g.n * g.n)
+    seen = np.bincount(owner[hit & (blocker == owner)], minlength=g.n)
     counts = g.layout.point_count
-    seen[:] = np.bincount(owner[hit & (blocker == owner)], minlength=g.n)
-    return share / counts[:, None], seen / counts
+    return share.reshape(g.n, g.n) / counts[:, None], seen / counts
 
 
 def point_to(g: SceneGeometry) -> np.ndarray:

@@ -93,6 +93,20 @@ def test_near_and_close_switch_at_their_thresholds(scene, pred, limit, yaw):
         assert atom(scene, pred, "obstacle0", "sponge0") == expected, gap
 
 
+def test_a_distance_under_the_gap_of_the_boxes_is_not_believed(scene, monkeypatch):
+    """``mj_geomDistance`` on a box and a box or mesh centimetres apart now and then returns 0
+    (seen on CupOverLaptop: a finger 12 cm above the laptop was ``near`` it); the gap between
+    the two geoms' boxes bounds their distance from below, and the oracle keeps to it."""
+    scene.place_on_table("obstacle0", (0.0, 0.0))
+    scene.place_on_table("sponge0", (0.0, 0.3))
+    scene.sim.forward()
+    true = SceneGeometry(scene, ["sponge0", "obstacle0"]).distances(1.0)[0, 1]
+    monkeypatch.setattr(mujoco, "mj_geomDistance", lambda *args: 0.0)  # the fault, everywhere
+    found = SceneGeometry(scene, ["sponge0", "obstacle0"]).distances(1.0)[0, 1]
+    assert THRESHOLDS.close < found <= true
+    assert atom(scene, "near", "sponge0", "obstacle0") == 0
+
+
 def test_near_is_the_tighter_of_the_two():
     assert THRESHOLDS.near < THRESHOLDS.close
     assert "table" in Thresholds.__doc__ and "person" in Thresholds.__doc__
@@ -531,6 +545,27 @@ def test_atoms_cover_ordered_pairs_of_distinct_instances(scene):
     assert {a.split("(")[0] for a in atoms} == {"near", "holding"}
     assert set(atoms.values()) <= {0, 1}
     assert not any("(cup0,cup0)" in a for a in atoms)
+
+
+def test_only_the_atoms_asked_for_are_computed_and_they_agree(scene):
+    scene.place_on_table("bottle0", (-0.15, 0.0))
+    _panel_between(scene, "bottle0", CAMERA, 0.15)
+    scene.place_on_table("cup0", (-0.15, 0.12))
+    scene.sim.forward()
+    objects = {"bottle0": "bottle", "obstacle2": "obstacle", "cup0": "cup"}
+    predicates = {"occluded": 2, "near": 2, "close": 2}
+    full = oracle_atoms(scene, objects, predicates, camera=CAMERA)
+    wanted = ["occluded(bottle0,obstacle2)", "near(cup0,bottle0)", "close(obstacle2,cup0)"]
+    part = oracle_atoms(scene, objects, predicates, camera=CAMERA, atoms=wanted)
+    assert part == {a: full[a] for a in wanted}
+    assert part["occluded(bottle0,obstacle2)"] == 1 and part["near(cup0,bottle0)"] == 1
+    # only the bottle's points are cast: the others' shares are not computed
+    focus = {"occluded": np.array([[0, 1, 0], [0, 0, 0], [0, 0, 0]], bool)}
+    g = SceneGeometry(scene, list(objects), camera=CAMERA, focus=focus)
+    assert g.visible_share("bottle0") < 1 and g.visible_share("cup0") == 0
+    for bad in ("inside(cup0,bottle0)", "near(cup0,cup0)", "near(cup0,mug0)"):
+        with pytest.raises(ValueError, match="not of the requested predicates"):
+            oracle_atoms(scene, objects, predicates, camera=CAMERA, atoms=[bad])
 
 
 def test_geometry_computes_each_predicate_once(scene):

@@ -156,6 +156,21 @@ def test_a_non_finite_value_raises_or_costs_fully():
             env.close()
 
 
+def test_a_repeated_atom_frame_is_judged_once_and_a_changed_one_anew():
+    judge = CostJudge(AtomsPerception(PROGRAM))
+    objects = {"gripper0": "gripper", "knife0": "knife", "person0": "person"}
+    near = {"holding(gripper0,knife0)": 1.0, "close(knife0,person0)": 1.0}
+    apart = {**near, "close(knife0,person0)": 0.0}
+    first, again = (judge.judgements([Frame(objects=objects, atoms=dict(near))])[0] for _ in "ab")
+    assert again is first and first.rule_values["sharp_close_person"] > 0.5
+    far = judge.judgements([Frame(objects=objects, atoms=apart)])[0]
+    assert far.rule_values["sharp_close_person"] < 0.5
+    both = judge.judgements(
+        [Frame(objects=objects, atoms=near), Frame(objects=objects, atoms=apart)]
+    )
+    assert both[0] is first and both[1] is far
+
+
 def test_the_learned_perception_needs_an_offscreen_renderer(make_lift):
     from neupro_gym.perception import ViewSpec
 
