@@ -26,7 +26,7 @@ epoch), test on group ``g``. Every table gives the mean and standard deviation o
 
 Every model gets NEUPRO's epoch budget and stopping rule (``TrainConfig``'s ``epochs`` and
 ``patience``, or ``--epochs``); the black box's input size and learning rates are options.
-An ablation whose ``TrainConfig`` field does not exist (``rgb``, ``softor``) is left empty.
+An ablation whose ``TrainConfig`` field does not exist is left empty.
 """
 
 from __future__ import annotations

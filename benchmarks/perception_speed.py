@@ -75,13 +75,16 @@ def stages(model, frames, repeats: int) -> dict[str, dict[str, float]]:
     objects, keep = model.scenes(detections)
     batch = model.grounder.ground(objects)
     unary, pair = model.atom_features(frames, detections, keep, batch)
+    crops = model.object_crops(frames, detections, keep) if model.rgb else None
     with torch.no_grad():
-        values = model.logits(batch, unary, pair).sigmoid()
+        values = model.logits(batch, unary, pair, crops).sigmoid()
 
         def features():
             d = model.detector.detect(frames)
             o, k = model.scenes(d)
             model.atom_features(frames, d, k, model.grounder.ground(o))
+            if model.rgb:
+                model.object_crops(frames, d, k)
 
         def reason():
             model.reasoner(batch, values)
@@ -89,7 +92,7 @@ def stages(model, frames, repeats: int) -> dict[str, dict[str, float]]:
 
         return {
             "detect + features": timed(features, repeats),
-            "heads": timed(lambda: model.logits(batch, unary, pair), repeats),
+            "heads": timed(lambda: model.logits(batch, unary, pair, crops), repeats),
             "reasoner + explanations": timed(reason, repeats),
         }
 
@@ -129,7 +132,11 @@ def main() -> None:
             k: {t: v / 8 for t, v in d.items()}
             for k, d in stages(model, frames, args.repeats).items()
         },
-        "view_spec": {"cameras": list(model.view_spec.cameras), "size": model.view_spec.size},
+        "view_spec": {
+            "cameras": list(model.view_spec.cameras),
+            "size": model.view_spec.size,
+            "rgb": model.view_spec.rgb,
+        },
     }
     if args.data is not None:
         from neupro_gym.training import TrainConfig, train_model
