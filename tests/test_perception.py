@@ -178,3 +178,22 @@ def test_feature_errors_name_the_camera():
         geometry(found, {"agentview": bad}, FeatureSpec(("agentview",), 4))
     with pytest.raises(ValueError, match="frame 0: the segmentation detector needs"):
         SegmentationDetector().detect([Frame(views={"agentview": view})])
+
+
+def test_rgb_heads_read_each_objects_crops_and_binary_heads_both():
+    from neupro_gym.perception.crops import CropEncoder
+    from neupro_gym.perception.heads import PredicateHeads
+
+    torch.manual_seed(0)
+    heads = PredicateHeads({"near": 2, "big": 1}, 4, 3, hidden=8, crop_encoder=CropEncoder(2))
+    unary, pair = torch.randn(3, 4), torch.randn(2, 3)
+    crops = torch.randint(1, 255, (3, 2, 3, 32, 32), dtype=torch.uint8)
+    pred, args = torch.tensor([0, 1]), torch.tensor([[0, 1], [2, -1]])
+    before = heads(unary, pair, pred, args, crops)
+    for obj, changed in ((1, [True, False]), (2, [False, True]), (0, [True, False])):
+        other = crops.clone()
+        other[obj, 1] = 0  # that object unseen by the second camera
+        after = heads(unary, pair, pred, args, other)
+        assert (after != before).tolist() == changed
+    with pytest.raises(ValueError, match="these heads read RGB crops"):
+        heads(unary, pair, pred, args)

@@ -125,8 +125,8 @@ def test_an_rgb_model_learns_its_crops_and_round_trips(data, tmp_path):
     assert model.history.train_loss[-1] < model.history.train_loss[0]
     torch.manual_seed(config.seed)
     fresh = build_model(dataset, config)  # the same initial weights
-    first = next(model.heads.crops.parameters())
-    assert not torch.equal(first, next(fresh.heads.crops.parameters()))  # the CNN learnt
+    first = next(model.heads.crop_encoder.parameters())
+    assert not torch.equal(first, next(fresh.heads.crop_encoder.parameters()))  # the CNN learnt
 
     model.save(tmp_path / "rgb")
     loaded = NeuproModel.load(tmp_path / "rgb")

@@ -4,7 +4,7 @@ A unary predicate ``p(a)`` reads ``a``'s object features, a binary one ``p(a, b)
 pair features of ``(a, b)`` alone (``relational=True``, the default: relations between the two,
 no absolute position or size, so nothing a head learns about cups is about where cups stand) or
 ``[u(a), u(b), pair(a, b)]``. All inputs are standardised with statistics fixed at training
-time (buffers, saved with the weights). With ``crops`` (a :class:`CropEncoder`, the RGB
+time (buffers, saved with the weights). With a ``crop_encoder`` (a :class:`CropEncoder`, the RGB
 ablation) each object's features get its RGB embedding appended, and a relational binary head
 reads both objects' embeddings after the pair features (a head that reads pair features alone
 could not see the crops). The heads score every atom of a grounded batch in one
@@ -63,7 +63,7 @@ class PredicateHeads(nn.Module):
     ``forward(unary, pair, atom_pred, atom_args)``: ``unary`` (objects, unary_dim) for every
     object of the batch, ``pair`` (atoms, pair_dim) one row per atom (ignored for unary
     predicates), ``atom_args`` (atoms, 2) indices into ``unary`` (``-1`` pads unary atoms), and
-    with a ``crops`` encoder ``crops`` (objects, cameras, 3, S, S) uint8, rows as ``unary``.
+    with a ``crop_encoder`` ``crops`` (objects, cameras, 3, S, S) uint8, rows as ``unary``.
     Returns one logit per atom.
     """
 
@@ -75,12 +75,12 @@ class PredicateHeads(nn.Module):
         hidden: int = 64,
         layers: int = 2,
         relational: bool = True,
-        crops: CropEncoder | None = None,
+        crop_encoder: CropEncoder | None = None,
     ) -> None:
         super().__init__()
         self.relational = relational
-        self.crops = crops
-        embed = crops.dim if crops is not None else 0
+        self.crop_encoder = crop_encoder
+        embed = crop_encoder.dim if crop_encoder is not None else 0
         bad = {p: k for p, k in predicates.items() if k not in (1, 2)}
         if bad:
             raise ValueError(f"perceived predicates must be unary or binary; got {bad}")
@@ -110,10 +110,10 @@ class PredicateHeads(nn.Module):
     ) -> Tensor:
         u = self.unary_norm(unary)
         embedding = None
-        if self.crops is not None:
+        if self.crop_encoder is not None:
             if crops is None or len(crops) != len(unary):
                 raise ValueError("these heads read RGB crops: one per object, rows as unary")
-            embedding = self.crops(crops)
+            embedding = self.crop_encoder(crops)
             u = torch.cat([u, embedding], 1)
         out = unary.new_zeros(len(atom_pred))
         for i, (name, arity) in enumerate(self.predicates.items()):
