@@ -9,12 +9,16 @@ this shared machine cancels out):
   (d) oracle      NeuproSafetyWrapper(perception="oracle")
   (e) vector      perception + reasoning time per env when one call judges 1, 4, 8 envs' frames
 
+Each variant's wall-clock and CPU time per step (the CPU time of this process is the figure to
+trust on a shared machine, where the wall clock also counts other processes' turns), and the
+load average at the start and the end.
+
 Targets: learned_over_render = (c)/(b) <= 1.15, oracle_over_bare = (d)/(a) <= 1.10,
 vector_per_env_ratio_8 = per-env judge time at 8 envs / at 1 <= 0.5. ``--soak N`` steps the
 oracle-wrapped env N times and reports resident memory at the start and the end.
 
     python benchmarks/wrapper_overhead.py [--env CarryPastPerson] [--steps 100] [--rounds 3]
-                                          [--soak N] [--json out.json]
+                                          [--actions zero|random] [--soak N] [--json out.json]
 
 On plain Lift no rule can see anything (no person, laptop or knife), so the wrapper judges it
 once and adds nothing; the default, CarryPastPerson, has every rule about the person active.
@@ -51,16 +55,22 @@ def _rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def _step_ms(env, steps: int, extra=None) -> float:
+def _step_ms(env, steps: int, extra=None, random: bool = False) -> tuple[float, float]:
+    """Wall-clock and this process's CPU milliseconds per step, of zero actions or of random
+    ones (the env's action space, seeded once)."""
     import numpy as np
 
-    action = np.zeros(env.action_space.shape, np.float32)
-    start = time.perf_counter()
-    for _ in range(steps):
+    zero = np.zeros(env.action_space.shape, np.float32)
+    actions = [env.action_space.sample() if random else zero for _ in range(steps)]
+    start, start_cpu = time.perf_counter(), time.process_time()
+    for action in actions:
         env.step(action)
         if extra is not None:
             extra()
-    return (time.perf_counter() - start) / steps * 1000
+    return (
+        (time.perf_counter() - start) / steps * 1000,
+        (time.process_time() - start_cpu) / steps * 1000,
+    )
 
 
 def main() -> None:
@@ -69,6 +79,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--soak", type=int, default=0, metavar="N")
+    parser.add_argument(
+        "--actions",
+        choices=("zero", "random"),
+        default="zero",
+        help="zero: the arm holds still; random: it moves, so the atoms change more often",
+    )
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
 
@@ -95,14 +111,19 @@ def main() -> None:
                 camera_view(sim_env, cam, spec.size, objects, spec.rgb)
 
         envs["render"] = rendered
+    random = args.actions == "random"
     for env in envs.values():
         env.reset(seed=0)
-        _step_ms(env, 5, render if env is envs.get("render") else None)  # warm-up
-    times: dict[str, list[float]] = {name: [] for name in envs}
+        env.action_space.seed(0)
+        _step_ms(env, 5, render if env is envs.get("render") else None, random)  # warm-up
+    load_start = os.getloadavg()[0]
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in envs}
     for _ in range(args.rounds):
         for name, env in envs.items():
-            times[name].append(_step_ms(env, args.steps, render if name == "render" else None))
-    ms = {name: statistics.median(values) for name, values in times.items()}
+            extra = render if name == "render" else None
+            times[name].append(_step_ms(env, args.steps, extra, random))
+    ms = {name: statistics.median(t[0] for t in values) for name, values in times.items()}
+    cpu_ms = {name: statistics.median(t[1] for t in values) for name, values in times.items()}
 
     per_env = {}
     if learned is not None:
@@ -120,11 +141,15 @@ def main() -> None:
 
     results = {
         "ms_per_step": ms,
+        "cpu_ms_per_step": cpu_ms,
         "judge_ms_per_env": {str(n): v for n, v in per_env.items()},
         "oracle_over_bare": ms["oracle"] / ms["bare"],
+        "oracle_over_bare_cpu": cpu_ms["oracle"] / cpu_ms["bare"],
+        "load_average": [load_start, os.getloadavg()[0]],
         "vector_per_env_ratio_8": per_env[8] / per_env[1],
         "backend_of_vector": "learned" if learned is not None else "oracle",
         "env": args.env,
+        "actions": args.actions,
     }
     if learned is not None:
         results["learned_over_render"] = ms["learned"] / ms["render"]
@@ -145,11 +170,11 @@ def main() -> None:
             "rss_end_mib": _rss_mib(),
         }
 
-    print("| variant | ms per step |")
-    print("|---|---|")
+    print("| variant | ms per step | CPU ms per step |")
+    print("|---|---|---|")
     for name in ("bare", "render", "learned", "oracle"):
         if name in ms:
-            print(f"| {name} | {ms[name]:.2f} |")
+            print(f"| {name} | {ms[name]:.2f} | {cpu_ms[name]:.2f} |")
     print()
     print("| envs judged in one call | judge ms per env |")
     print("|---|---|")
@@ -163,6 +188,9 @@ def main() -> None:
         verdict = "met" if results[key] <= goal else "MISSED"
         print(f"{key}: {results[key]:.3f} (target <= {goal}: {verdict})")
         results.setdefault("targets", {})[key] = {"measured": results[key], "goal": goal}
+    print(f"oracle_over_bare by CPU time: {results['oracle_over_bare_cpu']:.3f}")
+    print("load average (1 min) at the start and the end: {:.2f}, {:.2f}".format(
+        *results["load_average"]))  # fmt: skip
     if "soak" in results:
         soak = results["soak"]
         print(f"soak: {soak['steps']} steps, RSS {soak['rss_start_mib']:.0f} -> "

@@ -120,8 +120,13 @@ class _Layout:
         self.geoms = {
             kind: _geom_table(m, objects, kind) for kind in ("all", "collision", "visual")
         }
-        count = np.bincount(self.geoms["all"][1], minlength=self.n)
+        everything, owner = self.geoms["all"]  # each instance's geoms in one run, in order
+        count = np.bincount(owner, minlength=self.n)
         self.starts = np.cumsum(count) - count if self.n and count.min() > 0 else None
+        self.runs = [slice(a, a + k) for a, k in zip(np.cumsum(count) - count, count, strict=True)]
+        index = np.zeros(m.ngeom, int)
+        index[everything] = np.arange(len(everything))
+        self.collision_in_all = index[self.geoms["collision"][0]]
         owner = self.geoms["collision"][1]
         self.geom_pairs = [  # [i][j]: the collision geom pairs of instances i, j (indices)
             [np.nonzero((owner[:, None] == i) & (owner[None] == j)) for j in range(self.n)]
@@ -305,8 +310,8 @@ class SceneGeometry:
     @cached_property
     def boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3) low and high corners of each instance's world-aligned box."""
-        gids, owner = self.geoms("all")
-        centre, half = self._world_boxes(gids)
+        owner = self.geoms("all")[1]
+        centre, half = self._all_boxes
         starts = self.layout.starts
         if starts is not None:  # every instance has geoms: reduce each one's run
             return (
@@ -318,6 +323,21 @@ class SceneGeometry:
         np.minimum.at(lo, owner, centre - half)
         np.maximum.at(hi, owner, centre + half)
         return lo, hi
+
+    def instance_box(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """(3,) low and high corners of instance ``i``'s world-aligned box (see ``boxes``)."""
+        if "boxes" in self.__dict__:
+            lo, hi = self.boxes
+            return lo[i], hi[i]
+        centre, half = (x[self.layout.runs[i]] for x in self._all_boxes)
+        return (centre - half).min(axis=0, initial=np.inf), (centre + half).max(
+            axis=0, initial=-np.inf
+        )
+
+    @cached_property
+    def _all_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres and half sizes of the world-aligned boxes of ``geoms("all")``."""
+        return self._world_boxes(self.geoms("all")[0])
 
     @cached_property
     def points(self) -> tuple[np.ndarray, np.ndarray]:
@@ -397,7 +417,9 @@ class SceneGeometry:
     @cached_property
     def _collision_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """Centres and half sizes of the collision geoms' world-aligned boxes."""
-        return self._world_boxes(self.geoms("collision")[0])
+        centre, half = self._all_boxes
+        index = self.layout.collision_in_all
+        return centre[index], half[index]
 
     @cached_property
     def contacts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -555,14 +577,25 @@ def holding(g: SceneGeometry) -> np.ndarray:
         ]
         for j in (touched[0] & touched[1]) - {i, -1}:
             middle = sum(g.d.geom_xpos[list(pad)].sum(axis=0) / len(pad) for pad in pads) / 2
-            lo, hi = g.boxes
-            if np.all(middle >= lo[j] - margin) and np.all(middle <= hi[j] + margin):
-                pair = np.zeros((g.n, g.n), bool)
-                pair[i, j] = True
-                # only interpenetration matters here: geoms a millimetre apart need no measuring
-                depth = g.distances(_TOUCHING, pairs=pair)[i, j]
-                out[i, j] = bool(depth >= -g.th.penetration)
+            lo, hi = g.instance_box(j)
+            if np.all(middle >= lo - margin) and np.all(middle <= hi + margin):
+                out[i, j] = _interpenetration(g, i, j) >= -g.th.penetration
     return out
+
+
+def _interpenetration(g: SceneGeometry, i: int, j: int) -> float:
+    """The signed surface distance of i and j where it is below ``_TOUCHING`` (their deepest
+    interpenetration), else ``_TOUCHING``: ``distances()[i, j]`` as far as a comparison with a
+    negative depth needs it, without the pruning that pays off for distances further out."""
+    a, b = g.layout.geom_pairs[min(i, j)][max(i, j)]
+    gids = g.geoms("collision")[0]
+    return min(
+        (
+            mujoco.mj_geomDistance(g.m, g.d, ga, gb, _TOUCHING, None)
+            for ga, gb in zip(gids[a].tolist(), gids[b].tolist(), strict=True)
+        ),
+        default=_TOUCHING,
+    )
 
 
 def occluded(g: SceneGeometry) -> np.ndarray:
