@@ -1,4 +1,4 @@
-"""Off-screen views of a robosuite scene: RGB, metric depth and per-pixel geom ids in one pass.
+"""Off-screen views of a robosuite scene: RGB, metric depth and per-pixel geom ids.
 
 Images come back top row first (the OpenCV convention), whatever ``robosuite.macros`` says.
 
@@ -35,28 +35,18 @@ class View:
     geom_ids: np.ndarray
 
 
-def render_view(sim, camera: str, size: int, geom_ids: np.ndarray | None = None) -> View:
-    """Render ``camera`` at ``size`` x ``size``: one RGB+depth pass, plus one segmentation pass
-    unless ``geom_ids`` of this very state (from :func:`render_geom_ids`) are given."""
-    _make_current(sim)
-    rgb, depth = sim.render(camera_name=camera, width=size, height=size, depth=True)
-    return View(
-        camera=camera,
-        rgb=np.ascontiguousarray(rgb[::-1]),
-        depth=np.ascontiguousarray(get_real_depth_map(sim, depth)[::-1], dtype=np.float32),
-        geom_ids=render_geom_ids(sim, camera, size) if geom_ids is None else geom_ids,
-    )
+def render_view(
+    sim, camera: str, size: int, depth_ids: tuple[np.ndarray, np.ndarray] | None = None
+) -> View:
+    """Render ``camera`` at ``size`` x ``size``: one RGB pass, plus one segmentation pass with
+    depth unless that pass of this very state (:func:`render_depth_ids`) is given.
 
-
-def render_geom_ids(sim, camera: str, size: int) -> np.ndarray:
-    """One segmentation pass (about a quarter of an RGB pass): the (H, W) int32 MuJoCo geom id
-    per pixel, top row first, ``BACKGROUND`` where no geom is seen."""
+    The depth is the segmentation pass's, so it matches the geom ids pixel for pixel: the RGB
+    pass is multisampled, and at the edge of an object its depth can be the background's."""
     _make_current(sim)
-    seg = sim.render(camera_name=camera, width=size, height=size, segmentation=True)
-    if isinstance(seg, tuple):  # some MuJoCo versions return (segmentation, depth)
-        seg = seg[0]
-    is_geom = seg[..., 0] == GEOM
-    return np.ascontiguousarray(np.where(is_geom, seg[..., 1], BACKGROUND)[::-1], dtype=np.int32)
+    rgb = sim.render(camera_name=camera, width=size, height=size)
+    depth, geom_ids = render_depth_ids(sim, camera, size) if depth_ids is None else depth_ids
+    return View(camera=camera, rgb=np.ascontiguousarray(rgb[::-1]), depth=depth, geom_ids=geom_ids)
 
 
 def render_depth_ids(sim, camera: str, size: int) -> tuple[np.ndarray, np.ndarray]:

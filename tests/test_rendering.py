@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 import robosuite
 
-from neupro_gym.envs.rendering import bounding_boxes, instance_segmentation, render_view
+from neupro_gym.envs.rendering import (
+    bounding_boxes,
+    instance_segmentation,
+    render_depth_ids,
+    render_view,
+)
 
 
 @pytest.fixture(scope="module")
@@ -22,6 +27,15 @@ def test_lift_frame_has_rgb_depth_and_the_cube_in_the_segmentation(lift):
     assert (labels == cube).sum() > 20
     x0, y0, x1, y1 = bounding_boxes(labels)[cube]
     assert 0 <= x0 < x1 <= 128 and 0 <= y0 < y1 <= 128
+
+
+def test_depth_matches_the_geom_ids_pixel_for_pixel(lift):
+    """A view's depth is the segmentation pass's: what the wrapper's depth-only frames see, and
+    never the background's depth at an object's edge (the multisampled RGB pass's)."""
+    view = render_view(lift.sim, "agentview", 128)
+    depth, geom_ids = render_depth_ids(lift.sim, "agentview", 128)
+    assert np.array_equal(view.geom_ids, geom_ids)
+    assert np.array_equal(view.depth, depth)
 
 
 def test_segmentation_matches_robosuite_observation(lift):

@@ -167,23 +167,21 @@ class SceneWriter:
         from every camera is redrawn from the same rng before any RGB pass is spent on it.
         """
         from neupro_gym.envs import sample_scene
-        from neupro_gym.envs.rendering import object_segmentation, render_geom_ids, render_view
+        from neupro_gym.envs.rendering import object_segmentation, render_depth_ids, render_view
 
         sim, size, cameras = self.env.sim, self.config.size, self.config.cameras
         rng = np.random.default_rng([self.config.seed, self.task_ids[task], index])
         for _ in range(VISIBILITY_ATTEMPTS):
             scene = sample_scene(self.env, task, rng, violating=index % 2 == 0)
             geoms = [self.registry[name].geom_ids for name in scene.objects]
-            geom_ids = [render_geom_ids(sim, camera, size) for camera in cameras]
-            labels = [object_segmentation(ids, geoms) for ids in geom_ids]
+            passes = [render_depth_ids(sim, camera, size) for camera in cameras]
+            labels = [object_segmentation(ids, geoms) for _, ids in passes]
             pixels = np.zeros(len(scene.objects) + 1, int)
             for label_image in labels:
                 counts = np.bincount(label_image.reshape(-1), minlength=len(pixels))
                 pixels = np.maximum(pixels, counts)
             if (pixels[1:] >= self.min_pixels).all():
-                views = [
-                    render_view(sim, c, size, ids) for c, ids in zip(cameras, geom_ids, strict=True)
-                ]
+                views = [render_view(sim, c, size, p) for c, p in zip(cameras, passes, strict=True)]
                 return scene, views, labels
         raise RuntimeError(
             f"no scene with every object visible ({self.min_pixels} px) in "
