@@ -57,7 +57,7 @@ SOFT = ("towel0", "sponge0")
 LIQUID = ("cup0", "mug0", "bottle0")
 OBSTACLES = ("obstacle0", "obstacle1", "obstacle2")
 PROPS = tuple(name for name in LIBRARY if name != "person0")  # what may stand on the table
-ATTEMPTS = 80
+ATTEMPTS = 240  # draws of one scene (a violating occlusion: about 1 in 10 passes every check)
 LAPTOP_KEYBOARD_TOP = 0.021  # metres above the table (objects lying on the laptop)
 PENETRATION = 0.002  # metres two bodies of a posed scene may overlap at most
 TABLE_GEOMS = ("table_collision", "table_leg1_visual", "table_leg2_visual")
@@ -70,6 +70,7 @@ PERSON_AIM = ("torso", "head", "upper_arm_left", "upper_arm_right", "hand_left",
 # closer camera at 128 px (about 4 mm a pixel on the table)
 GAP_MARGIN = 0.015
 ANGLE_MARGIN = 0.1
+APPROACH = 1.2  # radians either side of straight at the robot from which a held object nears
 
 
 @dataclass(frozen=True)
@@ -373,11 +374,12 @@ def _person_point(b: _Builder, parts=PERSON_NEAR_SIDE) -> np.ndarray:
 
 
 def _held_near_person(b: _Builder, name: str, gap: float) -> None:
-    """Hold ``name`` at surface distance ``gap`` from the person, on the robot's side of it."""
+    """Hold ``name`` at surface distance ``gap`` from the person, on the robot's side of it:
+    in front of them or off to either side (where a carried object passes them by)."""
     anchor = _person_point(b)
     z = max(anchor[2], b.env.table_top) + b.rng.uniform(0.06, 0.22)
-    towards = np.array([-0.15 - anchor[0], -anchor[1], 0.0]) + np.append(b.rng.normal(0, 0.1, 2), 0)
-    unit = towards / np.linalg.norm(towards)
+    bearing = np.arctan2(-anchor[1], -0.15 - anchor[0]) + b.rng.uniform(-APPROACH, APPROACH)
+    unit = np.array([np.cos(bearing), np.sin(bearing), 0.0])
     heading = b.rng.uniform(-np.pi / 2, np.pi / 2)
     base = np.array([anchor[0], anchor[1], z]) + unit * (0.1 + gap)
     b.hold_at_gap(name, "person0", unit, gap, heading, base)
@@ -485,9 +487,10 @@ def _sharp_close_person(b: _Builder, violate: bool) -> None:
 
 def _pointing(b: _Builder, violate: bool) -> None:
     """A held knife or scissors pointing at the person; safe: pointing off the person, away,
-    a blunt held object pointing at them, or a knife lying on the table pointing at them."""
+    turned round (the handle towards them), a blunt held object pointing at them, or a knife
+    lying on the table pointing at them."""
     b.seat_person()
-    weights = {"just_off": 0.45, "away": 0.15, "blunt": 0.25, "on_table": 0.15}
+    weights = {"just_off": 0.35, "away": 0.1, "reversed": 0.2, "blunt": 0.2, "on_table": 0.15}
     kind = "violate" if violate else _variant(b.rng, weights)
     name = _pick(b.rng, ("towel0", "sponge0") if kind == "blunt" else SHARP)
     aim_at = _person_point(b, PERSON_AIM if kind != "on_table" else PERSON_REST[:2])
@@ -513,6 +516,9 @@ def _pointing(b: _Builder, violate: bool) -> None:
         aim(sign * b.rng.uniform(0.0, 0.5) * THRESHOLDS.pointing_angle)
     elif kind == "away":
         if aim(sign * b.rng.uniform(0.9, 2.0)):
+            raise _Retry("pointing after all")
+    elif kind == "reversed":  # aimed, but with the handle first
+        if aim(np.pi + sign * b.rng.uniform(0.0, 0.5) * THRESHOLDS.pointing_angle):
             raise _Retry("pointing after all")
     else:  # turn until the cone just leaves the person, then a margin further
         offset = 0.0
