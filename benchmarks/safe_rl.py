@@ -16,7 +16,9 @@ episode cost, lambda) of every run go to a PNG (``agents/plots.py``).
 ``--every k`` has the wrapper judge every k-th training step (the learned perception renders
 segmentation + depth only then) and hold the costs between; ``--jobs J`` trains J runs at once
 in separate processes (each with its envs in-process, or ``SubprocVecEnv`` with ``--n-envs``
-above 1). Progress: one bar over all runs' timesteps.
+above 1). Progress: one bar over all runs' timesteps. Each finished run writes its evaluation
+to ``result.json`` in its folder; ``--resume`` reuses those made with the same settings (so the
+variants can be trained at different times into one ``--runs`` and reported together).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ VARIANTS = {  # name: (algo, training cost)
     "ppo-lag-neupro": ("ppo-lag", "neupro"),
 }
 METRICS = ("return_mean", "success_rate", "cost_rate", "ep_cost_mean")
+SETTINGS = ("timesteps", "every", "n_envs", "n_steps", "cost_limit", "episodes", "model")
 
 
 def one_run(variant: str, seed: int, args: dict[str, Any], progress: Any = None) -> dict[str, Any]:
@@ -77,7 +80,7 @@ def one_run(variant: str, seed: int, args: dict[str, Any], progress: Any = None)
     model = train(config, folder, progress=False, callbacks=[Report()])
     wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
     result = evaluate(folder, args["episodes"], env_factory=lambda: make_env(ENV, "oracle"))
-    return {
+    run = {
         "variant": variant,
         "seed": seed,
         "run": str(folder),
@@ -85,7 +88,19 @@ def one_run(variant: str, seed: int, args: dict[str, Any], progress: Any = None)
         "train_wall_s": wall,
         "train_cpu_s": cpu,  # this process only: SubprocVecEnv workers are not counted
         **{key: result[key] for key in (*METRICS, "episodes", "ep_len_mean", "rules")},
+        "settings": {key: args[key] for key in SETTINGS},
     }
+    (folder / "result.json").write_text(json.dumps(run, indent=2))
+    return run
+
+
+def finished(folder: Path, args: dict[str, Any]) -> dict[str, Any] | None:
+    """The result of the run in ``folder`` if it finished with the settings of ``args``."""
+    path = folder / "result.json"
+    if not path.exists():
+        return None
+    run = json.loads(path.read_text())
+    return run if run.get("settings") == {key: args[key] for key in SETTINGS} else None
 
 
 def _env_kwargs(cost: str, args: dict[str, Any]) -> dict[str, Any]:
@@ -149,21 +164,30 @@ def main() -> None:
     parser.add_argument("--runs", default="build/safe_rl", help="folder of the run folders")
     parser.add_argument("--plot", help="learning curves PNG (default: beside --json)")
     parser.add_argument("--json", help="write the results here")
+    parser.add_argument("--resume", action="store_true", help="reuse runs finished in --runs")
     args = parser.parse_args()
     for name in ("timesteps", "seeds", "every", "n_envs", "n_steps", "episodes", "jobs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    taken = [f"{v}_s{s}" for v in args.variants for s in range(args.seeds)]
-    if taken := [name for name in taken if (Path(args.runs) / name / "config.json").exists()]:
-        parser.error(f"{args.runs} already holds the runs {', '.join(taken)}: pick another --runs")
+    options = vars(args)
+    jobs, runs = [], []
+    for seed in range(args.seeds):
+        for variant in args.variants:
+            folder = Path(args.runs) / f"{variant}_s{seed}"
+            if args.resume and (run := finished(folder, options)) is not None:
+                runs.append(run)
+            elif (folder / "config.json").exists():
+                parser.error(
+                    f"{folder} holds a run{' of other settings or unfinished' * args.resume}: "
+                    "pick another --runs" + ("" if args.resume else " or pass --resume")
+                )
+            else:
+                jobs.append((variant, seed))
 
     from tqdm import tqdm
 
     from neupro_gym.agents.plots import plot_runs
 
-    options = vars(args)
-    jobs = [(variant, seed) for seed in range(args.seeds) for variant in args.variants]
-    runs: list[dict[str, Any]] = []
     start = time.perf_counter()
     context = multiprocessing.get_context("spawn")
     with (

@@ -68,3 +68,12 @@ def test_existing_runs_and_bad_numbers_are_refused(safe_rl, tmp_path, monkeypatc
         with pytest.raises(SystemExit):
             safe_rl.main()
         assert message in capsys.readouterr().err
+
+
+def test_a_finished_run_is_reused_only_with_the_same_settings(safe_rl, tmp_path):
+    args = {key: None for key in safe_rl.SETTINGS} | {"timesteps": 4096, "every": 4}
+    run = {"variant": "ppo", "seed": 0, "settings": dict(args)}
+    (tmp_path / "result.json").write_text(json.dumps(run))
+    assert safe_rl.finished(tmp_path, args) == run
+    assert safe_rl.finished(tmp_path, args | {"timesteps": 8192}) is None
+    assert safe_rl.finished(tmp_path / "missing", args) is None
