@@ -11,14 +11,15 @@ features): centroid, box corners and extent, principal axis and spreads (PCA), a
 pixel count and the share of its projected box the object fills. Per ordered pair ``(a, b)``
 (the *pair* features): centroid offset, box gaps, the surface gap between the two point clouds,
 box overlap and containment, the rise of ``a`` over ``b``'s surface right under it, how well
-``a``'s axis points at ``b``, and per camera how much of ``a``'s projected box ``b`` covers and
-which of the two is nearer (depth order). They are what the eight predicates need, and none
+each end of ``a``'s axis points at ``b`` and how wide and thick that end is (a blade is thinner
+than a handle), and per camera how much of ``a``'s projected box ``b`` covers and which of the
+two is nearer (depth order). They are what the eight predicates need, and none
 names a class, so a head trained on cups works on mugs.
 
 >>> import numpy as np
 >>> spec = FeatureSpec(cameras=("cam",))
 >>> len(spec.unary_names()) == spec.unary_dim, spec.pair_dim
-(True, 25)
+(True, 30)
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import numpy as np
 
 from neupro_gym.perception.detector import Detection
 
-FEATURE_VERSION = 4
+FEATURE_VERSION = 5
 UNARY_BASE = (
     *(f"centroid_{a}" for a in "xyz"),
     *(f"low_{a}" for a in "xyz"),
@@ -58,9 +59,8 @@ PAIR_BASE = (
     "footprint_y",
     "rise",
     "rise_box",
-    "point_cos",
     "point_cos_centre",
-    "point_miss",
+    *(f"{end}_{m}" for end in ("front", "back") for m in ("cos", "miss", "width", "thickness")),
 )
 PAIR_CAMERA = ("b_covers_a", "a_fills_box", "depth_order", "both_seen")
 
@@ -69,7 +69,8 @@ CONTACT = 0.008  # metres: points this close to the other object count as touchi
 FINE = 512  # fine samples per object, of which ...
 NEAR = 64  # ... this many near the other object measure a pair's surface gap
 _SHUFFLE = np.random.default_rng(0).permutation(FINE)
-REFINE_COS = 0.9  # a pair whose pointing cosine passes this is measured on every point
+REFINE_COS = 0.8  # a pair whose coarse pointing cosine passes this is measured on every point
+END = 0.25  # the share of an object's length at either end of its axis that describes the end
 
 
 class FeatureError(ValueError):
@@ -139,6 +140,8 @@ class Geometry:
     low: np.ndarray  # (n, 3)
     high: np.ndarray  # (n, 3)
     axis: np.ndarray  # (n, 3) unit principal axis
+    reach: np.ndarray  # (n, 2) how far the points reach from the centroid along +axis and -axis
+    ends: np.ndarray  # (n, 2, 2) width and thickness of the +axis end and the -axis end
     spread: np.ndarray  # (n, 3) standard deviations along the principal axes, largest first
     pixels: np.ndarray  # (n, C)
     mean_depth: np.ndarray  # (n, C)
@@ -257,6 +260,7 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
     samples = _spread(sp, starts, ends, spec.points)
     fine = _spread(sp, starts, ends, FINE)
     samples[~seen], fine[~seen] = 0.0, 0.0
+    reach, end_shape = _ends(fine, centroid, eigvec, axis)
     rects = np.stack(
         [_project_boxes(low, high, views[cam], masks[c].shape) for c, cam in enumerate(cams)], 1
     )
@@ -296,6 +300,8 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
         low=low,
         high=high,
         axis=axis,
+        reach=reach,
+        ends=end_shape,
         spread=spread,
         pixels=pixels,
         mean_depth=mean_depth,
@@ -338,11 +344,13 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     rise = lo_a[:, 2] - top
     rise_box = lo_a[:, 2] - hi_b[:, 2]
     # a's principal axis, turned towards b; a cone from either end of a along it
-    axis = g.axis[a] * np.where((g.axis[a] * offset).sum(1) < 0, -1.0, 1.0)[:, None]
+    towards = (g.axis[a] * offset).sum(1) >= 0
+    axis = g.axis[a] * np.where(towards, 1.0, -1.0)[:, None]
     point_cos_centre = (offset * axis).sum(1) / np.maximum(distance, 1e-6)
-    point_cos, point_miss = _pointing(g, a, b, axis)
-    back_cos, back_miss = _pointing(g, a, b, -axis)
-    point_cos, point_miss = np.maximum(point_cos, back_cos), np.minimum(point_miss, back_miss)
+    front = np.where(towards, 0, 1)  # which of a's ends (+axis, -axis) faces b
+    front_cos, front_miss = _pointing(g, a, b, axis, g.reach[a, front])
+    back_cos, back_miss = _pointing(g, a, b, -axis, g.reach[a, 1 - front])
+    front_shape, back_shape = g.ends[a, front], g.ends[a, 1 - front]
     columns = [
         offset,
         distance[:, None],
@@ -357,9 +365,13 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
         footprint,
         rise[:, None],
         rise_box[:, None],
-        point_cos[:, None],
         point_cos_centre[:, None],
-        point_miss[:, None],
+        front_cos[:, None],
+        front_miss[:, None],
+        front_shape,
+        back_cos[:, None],
+        back_miss[:, None],
+        back_shape,
     ]
     for c in range(len(g.masks)):
         area = g.rect_area[a, c]
@@ -374,29 +386,50 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def _pointing(g: Geometry, a: np.ndarray, b: np.ndarray, axis: np.ndarray):
-    """Per pair, from the end of a along ``axis``: the largest cosine between the axis and the
-    direction to a point of b (all of b's points near the cone), and the smallest distance of a
-    point of b ahead of that end from the axis line."""
-    reach = ((g.fine[a] - g.centroid[a][:, None]) * axis[:, None]).sum(-1).max(1)
-    tip = g.centroid[a] + axis * reach[:, None]
-    v = g.fine[b] - tip[:, None]
-    along = (v * axis[:, None]).sum(-1)
+def _ends(fine: np.ndarray, centroid: np.ndarray, eigvec: np.ndarray, axis: np.ndarray):
+    """Per object: how far its points reach along ``+axis`` and ``-axis`` (n, 2), and the
+    width and thickness (spreads along the middle and minor principal axes) of the points in
+    the last ``END`` of its length at either end (n, 2, 2)."""
+    along = ((fine - centroid[:, None]) * axis[:, None]).sum(-1)  # (n, FINE)
+    top, bottom = along.max(1), along.min(1)
+    cut = END * (top - bottom)
+    across = np.einsum("nkj,nji->nki", fine, eigvec[:, :, 1::-1])  # middle, minor axis
+    shape = []
+    for at_end in (along >= (top - cut)[:, None], along <= (bottom + cut)[:, None]):
+        weight = at_end / np.maximum(at_end.sum(1, keepdims=True), 1)
+        mean = (across * weight[..., None]).sum(1, keepdims=True)
+        shape.append(np.sqrt(((across - mean) ** 2 * weight[..., None]).sum(1)))
+    return np.stack([top, -bottom], 1), np.stack(shape, 1)
+
+
+def _cone(v: np.ndarray, axis: np.ndarray):
+    """Cosine to ``axis`` (rows of ``v``: directions from an end) and, for points ahead of
+    the end, the distance from the axis line (1 m behind it)."""
+    along = (v * axis).sum(-1)
     length = np.maximum(np.linalg.norm(v, axis=-1), 1e-6)
-    cos = (along / length).max(1)
-    refine = np.flatnonzero(cos > REFINE_COS)  # near the cone: every point of b, in one pass
+    perp = np.sqrt(np.maximum(length**2 - along**2, 0.0))
+    return along / length, np.where(along > 0, perp, 1.0)
+
+
+def _pointing(g: Geometry, a: np.ndarray, b: np.ndarray, axis: np.ndarray, reach: np.ndarray):
+    """Per pair, from the end of a that ``axis`` leads to (``reach`` from a's centroid): the
+    largest cosine between the axis and the direction to a point of b, and the smallest
+    distance of a point of b ahead of that end from the axis line. b's coarse samples first;
+    a pair near the cone is measured on every point of b, all such pairs in one pass."""
+    tip = g.centroid[a] + axis * reach[:, None]
+    cos, miss = _cone(g.samples[b] - tip[:, None], axis[:, None])
+    cos, miss = cos.max(1), miss.min(1)
+    refine = np.flatnonzero(cos > REFINE_COS)
     sizes = g.segments[b[refine], 1] - g.segments[b[refine], 0]
     refine, sizes = refine[sizes > 0], sizes[sizes > 0]  # b without points keeps the coarse one
     if len(refine):
         owner = np.repeat(np.arange(len(refine)), sizes)
         first = np.cumsum(sizes) - sizes
         index = g.segments[b[refine], 0][owner] + np.arange(sizes.sum()) - first[owner]
-        w = g.points[index] - tip[refine][owner]
-        norm = np.maximum(np.linalg.norm(w, axis=1), 1e-6)
-        best = np.maximum.reduceat((w * axis[refine][owner]).sum(1) / norm, first)
-        cos[refine] = np.maximum(cos[refine], best)
-    perp = np.sqrt(np.maximum(length**2 - along**2, 0.0))
-    return cos, np.where(along > 0, perp, 1.0).min(1)
+        every_cos, every_miss = _cone(g.points[index] - tip[refine][owner], axis[refine][owner])
+        cos[refine] = np.maximum(cos[refine], np.maximum.reduceat(every_cos, first))
+        miss[refine] = np.minimum(miss[refine], np.minimum.reduceat(every_miss, first))
+    return cos, miss
 
 
 def _spread(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, k: int) -> np.ndarray:
@@ -410,18 +443,20 @@ def _spread(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, k: int) ->
     return points[np.minimum(picks, len(points) - 1)]
 
 
-def _distances(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """(P, I, J) Euclidean distances of two batches of point sets (one batched product)."""
+def _squared_distances(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(P, I, J) squared Euclidean distances of two batches of point sets (one batched
+    product; take the square root after reducing)."""
     squared = (
         (x**2).sum(-1)[:, :, None] + (y**2).sum(-1)[:, None, :] - 2 * (x @ y.transpose(0, 2, 1))
     )
-    return np.sqrt(np.maximum(squared, 0.0))
+    return np.maximum(squared, 0.0)
 
 
 def _nearest_first(points: np.ndarray, near: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per row, ``k`` of the points flagged ``near`` (in a fixed shuffled order) and flags."""
-    order = np.argsort(~near[:, _SHUFFLE], axis=1, kind="stable")[:, :k]
-    index = _SHUFFLE[order]
+    """Per row, the first ``k`` of the points flagged ``near`` in a fixed shuffled order (then
+    unflagged ones, when fewer are), in no particular order, and their flags."""
+    rank = np.where(near[:, _SHUFFLE], 0, FINE) + np.arange(FINE)
+    index = _SHUFFLE[np.argpartition(rank, k - 1, axis=1)[:, :k]]
     return np.take_along_axis(points, index[..., None], 1), np.take_along_axis(near, index, 1)
 
 
@@ -432,16 +467,17 @@ def _surface_gaps(g: Geometry, a: np.ndarray, b: np.ndarray):
     A coarse pass over each object's ``K`` samples bounds the gap; then, for each object, up to
     ``NEAR`` of its ``FINE`` samples that lie near the other's box are compared exactly (one
     batched distance computation for all pairs)."""
-    coarse = _distances(g.samples[a], g.samples[b]).min(2)  # (P, K)
+    coarse = np.sqrt(_squared_distances(g.samples[a], g.samples[b]).min(2))  # (P, K)
     surface = coarse.min(1)
     q10 = np.quantile(coarse, 0.1, axis=1)
     margin = (surface + 0.01)[:, None, None]
+    centre, half = (g.high + g.low) / 2, (g.high - g.low) / 2
     fa, fb = g.fine[a], g.fine[b]
-    near_a = ((fa >= g.low[b][:, None] - margin) & (fa <= g.high[b][:, None] + margin)).all(-1)
-    near_b = ((fb >= g.low[a][:, None] - margin) & (fb <= g.high[a][:, None] + margin)).all(-1)
+    near_a = (np.abs(fa - centre[b][:, None]) <= half[b][:, None] + margin).all(-1)
+    near_b = (np.abs(fb - centre[a][:, None]) <= half[a][:, None] + margin).all(-1)
     pa, va = _nearest_first(fa, near_a, NEAR)
     pb, vb = _nearest_first(fb, near_b, NEAR)
-    d = np.where(vb[:, None, :], _distances(pa, pb), np.inf).min(2)  # (P, NEAR)
+    d = np.sqrt(np.where(vb[:, None, :], _squared_distances(pa, pb), np.inf).min(2))  # (P, NEAR)
     d = np.where(va, d, np.inf)
     valid = np.isfinite(d).sum(1)
     refined = d.min(1)
