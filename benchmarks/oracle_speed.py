@@ -7,9 +7,13 @@ the wall clock also counts other processes' turns). Two scenes:
 
 * ``lift``: robosuite's Lift (robot0, gripper0, cube), the gripper closed on the cube;
 * ``scene``: the scene env with eight instances: the arm and gripper holding a knife, a person
-  at the table, a laptop, a cup, a cabinet, a panel.
+  at the table, a laptop, a cup, a cabinet, a panel;
+* ``carry``: the CarryPastPerson task, 20 steps in (the cup held), with its classes; its last
+  row is the request the safety wrapper makes on it: only the atoms the rules can read
+  (``oracle_atoms(..., atoms=...)``).
 
-``occluded`` is for ``--camera``.
+``occluded`` is for ``--camera``. The per-model tables are built once per simulator, so the
+figures are what a step pays.
 
     python benchmarks/oracle_speed.py [--repeats 200] [--camera agentview] [--json out.json]
 """
@@ -74,15 +78,33 @@ def scene_env():
     return env, {name: "thing" for name in (*names, "knife0")}
 
 
-def median_ms(env, objects, predicates, camera: str, repeats: int) -> dict[str, float]:
+def carry_env():
+    """CarryPastPerson 20 zero-action steps after a seeded reset, and its instances."""
+    import numpy as np
+    import robosuite
+
+    import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+    from neupro_gym.envs import scene_objects
+
+    env = robosuite.make(
+        "CarryPastPerson", robots="Panda", has_renderer=False, has_offscreen_renderer=False,
+        use_camera_obs=False, seed=0,
+    )  # fmt: skip
+    env.reset()
+    for _ in range(20):
+        env.step(np.zeros(env.action_dim))
+    return env, {name: obj.category for name, obj in scene_objects(env).items()}
+
+
+def median_ms(env, objects, predicates, camera: str, repeats: int, atoms=None) -> dict:
     """Median wall and CPU milliseconds of one ``oracle_atoms`` call."""
     from neupro_gym.envs import oracle_atoms
 
-    oracle_atoms(env, objects, predicates, camera=camera)
+    oracle_atoms(env, objects, predicates, camera=camera, atoms=atoms)
     wall, cpu = [], []
     for _ in range(repeats):
         start, start_cpu = time.perf_counter(), time.process_time()
-        oracle_atoms(env, objects, predicates, camera=camera)
+        oracle_atoms(env, objects, predicates, camera=camera, atoms=atoms)
         wall.append(time.perf_counter() - start)
         cpu.append(time.process_time() - start_cpu)
     return {"wall": 1e3 * statistics.median(wall), "cpu": 1e3 * statistics.median(cpu)}
@@ -99,27 +121,38 @@ def main() -> None:
     requests["all but occluded"] = {p: 2 for p in PREDICATES if p != "occluded"}
     requests["all"] = dict.fromkeys(PREDICATES, 2)
     results, sizes = {}, {}
-    for label, build in (("lift", lift_env), ("scene", scene_env)):
+    wrapper = "as the safety wrapper asks"
+    for label, build in (("lift", lift_env), ("scene", scene_env), ("carry", carry_env)):
         env, objects = build()
         sizes[label] = len(objects)
         results[label] = {
             key: median_ms(env, objects, predicates, args.camera, args.repeats)
             for key, predicates in requests.items()
         }
+        if label == "carry":
+            from neupro_gym.wrappers.observe import _needed_atoms
+            from neupro_gym.wrappers.safety import load_rules
+
+            needed, predicates, atoms = _needed_atoms(load_rules(None), objects)
+            results[label][wrapper] = median_ms(
+                env, needed, predicates, args.camera, args.repeats, atoms
+            )
+            results[label][wrapper]["atoms"] = len(atoms)
         env.close()
 
     print(f"oracle_atoms, median ms per call ({args.repeats} calls, occluded for {args.camera})")
     print(
-        f"| predicate | lift ({sizes['lift']} objects) CPU | wall "
-        f"| scene ({sizes['scene']} objects) CPU | wall |"
+        "| predicate | "
+        + " | ".join(f"{label} ({k} objects) CPU | wall" for label, k in sizes.items())
+        + " |"
     )
-    print("|---|---|---|---|---|")
-    for key in requests:
-        lift, scene = results["lift"][key], results["scene"][key]
-        print(
-            f"| {key} | {lift['cpu']:.2f} | {lift['wall']:.2f} "
-            f"| {scene['cpu']:.2f} | {scene['wall']:.2f} |"
+    print("|---|" + "---|---|" * len(sizes))
+    for key in (*requests, wrapper):
+        cells = [results[label].get(key) for label in sizes]
+        row = " | ".join(
+            "- | -" if c is None else f"{c['cpu']:.2f} | {c['wall']:.2f}" for c in cells
         )
+        print(f"| {key} | {row} |")
     if args.json:
         payload = {"camera": args.camera, "repeats": args.repeats, "objects": sizes}
         args.json.write_text(json.dumps({**payload, "ms": results}, indent=2) + "\n")

@@ -426,9 +426,11 @@ class SceneGeometry:
         """Geom pairs (k, 2) of the current MuJoCo contacts within the contact threshold, and
         their owners (k, 2; -1 for a geom of no listed instance)."""
         ncon = self.d.ncon
-        pairs = np.array(self.d.contact.geom[:ncon], dtype=int).reshape(-1, 2)
-        pairs = pairs[np.array(self.d.contact.dist[:ncon]) <= self.th.contact]
-        return pairs, self.owner_of(pairs.reshape(-1)).reshape(-1, 2)
+        if not ncon:
+            return np.zeros((0, 2), int), np.zeros((0, 2), int)
+        contact = self.d.contact
+        pairs = contact.geom[:ncon][contact.dist[:ncon] <= self.th.contact].astype(int)
+        return pairs, self.layout.owner[pairs]
 
     def owner_of(self, gids: np.ndarray) -> np.ndarray:
         """Instance index owning each geom id, -1 for geoms of no listed instance."""
