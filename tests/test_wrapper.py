@@ -250,13 +250,16 @@ def test_the_sb3_vec_env_matches_the_single_wrapper():
         single.close()
 
 
-def test_a_camera_the_env_already_renders_is_not_rendered_again(make_lift):
+def test_the_rgb_the_env_already_renders_is_not_rendered_again(make_lift):
+    """The env's own RGB observation is reused (no second RGB pass); segmentation and depth
+    come from one segmentation pass, as in a fresh frame, since robosuite's depth observation
+    disagrees with its segmentation at objects' edges."""
     from neupro_gym.perception import ViewSpec
     from neupro_gym.perception.frames import camera_view
 
     env = make_lift(
         has_offscreen_renderer=True, use_camera_obs=True, camera_names="agentview",
-        camera_heights=64, camera_widths=64, camera_depths=True, camera_segmentations="element",
+        camera_heights=64, camera_widths=64,
     )  # fmt: skip
     env.reset()
     spec = ViewSpec(("agentview",), 64, rgb=True)
@@ -264,12 +267,12 @@ def test_a_camera_the_env_already_renders_is_not_rendered_again(make_lift):
     render, calls = env.sim.render, []
     env.sim.render = lambda *a, **k: calls.append(k) or render(*a, **k)
     reused = observer.frame().views["agentview"]
-    assert calls == []
+    assert [call.get("segmentation", False) for call in calls] == [True]
     env.sim.render = render
     fresh = camera_view(env, "agentview", 64, observer.objects, rgb=True)
     np.testing.assert_array_equal(reused.labels, fresh.labels)
     np.testing.assert_array_equal(reused.rgb, fresh.rgb)
-    np.testing.assert_allclose(reused.depth, fresh.depth, atol=1e-4)
+    np.testing.assert_array_equal(reused.depth, fresh.depth)
 
 
 def test_a_scene_no_rule_can_see_is_judged_once():

@@ -49,8 +49,16 @@ class CameraView:
     extrinsics: np.ndarray
 
 
-def camera_view(env, camera: str, size: int, objects: Mapping[str, str], rgb: bool) -> CameraView:
-    """Render one camera of ``env`` with the passes a :class:`ViewSpec` asks for."""
+def camera_view(
+    env,
+    camera: str,
+    size: int,
+    objects: Mapping[str, str],
+    rgb: bool,
+    image: np.ndarray | None = None,
+) -> CameraView:
+    """Render one camera of ``env`` with the passes a :class:`ViewSpec` asks for: segmentation
+    with depth, and RGB if ``rgb`` (unless ``image``, this step's RGB of the camera, is given)."""
     from robosuite.utils.camera_utils import (
         get_camera_extrinsic_matrix,
         get_camera_intrinsic_matrix,
@@ -61,11 +69,11 @@ def camera_view(env, camera: str, size: int, objects: Mapping[str, str], rgb: bo
 
     env = getattr(env, "unwrapped", env)
     sim = env.sim
-    if rgb:
+    if rgb and image is None:
         view = render_view(sim, camera, size)
         colour, depth, geom_ids = view.rgb, view.depth, view.geom_ids
     else:
-        colour = None
+        colour = image if rgb else None
         depth, geom_ids = render_depth_ids(sim, camera, size)
     registry = scene_objects(env)
     labels = object_segmentation(geom_ids, [registry[name].geom_ids for name in objects])

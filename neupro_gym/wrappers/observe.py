@@ -106,8 +106,9 @@ class Observer:
 
         spec = self.view_spec
         views = {
-            cam: self._observed_view(cam)
-            or camera_view(self.env, cam, spec.size, self.objects, spec.rgb)
+            cam: camera_view(
+                self.env, cam, spec.size, self.objects, spec.rgb, self._observed_image(cam)
+            )
             for cam in spec.cameras
         }
         for cam, view in views.items():
@@ -115,48 +116,25 @@ class Observer:
                 raise ValueError(f"camera {cam}: the rendered depth is not finite")
         return Frame(views=views, objects=self.objects)
 
-    def _observed_view(self, camera: str):
-        """The view the env already rendered for its own observation this step (RGB if the
-        spec needs it, depth, per-geom segmentation at the spec's size), or None."""
+    def _observed_image(self, camera: str) -> np.ndarray | None:
+        """The RGB image the env already rendered of ``camera`` for its own observation this
+        step, at the spec's size, when the spec needs RGB (else None). Only the RGB is reused:
+        robosuite's depth observation comes from that multisampled RGB pass, and at objects'
+        edges it disagrees with its segmentation (the background's depth on an object's pixel),
+        so segmentation and depth always come from one segmentation pass of our own."""
         env, spec = self.env, self.view_spec
-        if not getattr(env, "use_camera_obs", False) or camera not in env.camera_names:
+        if not spec.rgb or not getattr(env, "use_camera_obs", False):
+            return None
+        if camera not in env.camera_names:
             return None
         k = env.camera_names.index(camera)
-        segmentations = env.camera_segmentations[k] or []
-        if (
-            (env.camera_heights[k], env.camera_widths[k]) != (spec.size, spec.size)
-            or not env.camera_depths[k]
-            or "element" not in segmentations
-        ):
+        if (env.camera_heights[k], env.camera_widths[k]) != (spec.size, spec.size):
             return None
         from robosuite import macros
-        from robosuite.utils.camera_utils import (
-            get_camera_extrinsic_matrix,
-            get_camera_intrinsic_matrix,
-            get_real_depth_map,
-        )
-
-        from neupro_gym.envs import scene_objects
-        from neupro_gym.envs.rendering import object_segmentation
-        from neupro_gym.perception.frames import CameraView
 
         flip = slice(None, None, -1) if macros.IMAGE_CONVENTION == "opengl" else slice(None)
-        observed = env._observables
-        depth = get_real_depth_map(env.sim, observed[f"{camera}_depth"].obs[..., 0])[flip]
-        geom_ids = observed[f"{camera}_segmentation_element"].obs[..., 0][flip]
-        registry = scene_objects(env)
-        labels = object_segmentation(
-            np.ascontiguousarray(geom_ids, dtype=np.int32),
-            [registry[name].geom_ids for name in self.objects],
-        )
-        rgb = observed[f"{camera}_image"].obs[flip] if spec.rgb else None
-        return CameraView(
-            depth=np.ascontiguousarray(depth, dtype=np.float32),
-            labels=labels,
-            rgb=None if rgb is None else np.ascontiguousarray(rgb, dtype=np.uint8),
-            intrinsics=get_camera_intrinsic_matrix(env.sim, camera, spec.size, spec.size),
-            extrinsics=get_camera_extrinsic_matrix(env.sim, camera),
-        )
+        image = env._observables[f"{camera}_image"].obs[flip]
+        return np.ascontiguousarray(image, dtype=np.uint8)
 
 
 def _needed_atoms(program: Program, objects: Mapping[str, str]):
