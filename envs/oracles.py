@@ -147,6 +147,29 @@ class _Layout:
         self.points = _sample_points(m, *self.geoms["visual"], self.n)
         self.point_count = np.maximum(np.bincount(self.points[2], minlength=self.n), 1.0)
         self.plans: dict = {}  # oracle_atoms requests -> their _Plan
+        self._casts: dict[bytes, tuple] = {}  # see cast
+        self._pairs: dict[bytes, tuple] = {}  # see candidate_pairs
+
+    def cast(self, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The sample points (geoms, positions in them, owners) of the instances with a wanted
+        ``occluded`` atom (rows of the (n, n) mask ``wanted``)."""
+        key = wanted.tobytes()
+        if key not in self._casts:
+            keep = wanted.any(axis=1)[self.points[2]]
+            self._casts[key] = tuple(x[keep] for x in self.points)
+        return self._casts[key]
+
+    def candidate_pairs(self, todo: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The collision geom pairs of the instance pairs ``todo`` (a symmetric (n, n) mask):
+        their indices into ``geoms["collision"]`` (a, b) and their geom ids."""
+        key = todo.tobytes()
+        if key not in self._pairs:
+            rows, cols = np.nonzero(todo & self.upper)
+            found = [self.geom_pairs[i][j] for i, j in zip(rows, cols, strict=True)]
+            a, b = (np.concatenate([np.zeros(0, int), *(p[k] for p in found)]) for k in (0, 1))
+            gids = self.geoms["collision"][0]
+            self._pairs[key] = (a, b, gids[a], gids[b])
+        return self._pairs[key]
 
 
 _LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # sim -> {names: _Layout}
@@ -390,12 +413,9 @@ class SceneGeometry:
         the gap of their boxes cannot be, and is raised to that gap."""
         limit, out = self._distances
         out[todo] = limit
-        rows, cols = np.nonzero(todo & self.layout.upper)
-        found = [self.layout.geom_pairs[i][j] for i, j in zip(rows, cols, strict=True)]
-        if not found:
+        a, b, geoms_a, geoms_b = self.layout.candidate_pairs(todo)
+        if not len(a):
             return
-        a, b = (np.concatenate([pair[k] for pair in found]) for k in (0, 1))
-        gids, _ = self.geoms("collision")
         centre, half = self._collision_boxes
         gap = np.maximum(np.abs(centre[a] - centre[b]) - half[a] - half[b], 0.0)
         bound = np.sqrt((gap * gap).sum(axis=-1))
@@ -403,7 +423,7 @@ class SceneGeometry:
         within = within[np.argsort(bound[within], kind="stable")]
         owner = self.layout.owner
         for ga, gb, gap_bound in zip(
-            gids[a[within]].tolist(), gids[b[within]].tolist(), bound[within].tolist(), strict=True
+            geoms_a[within].tolist(), geoms_b[within].tolist(), bound[within].tolist(), strict=True
         ):
             i, j = owner[ga], owner[gb]
             if 0 < gap_bound >= out[i, j]:  # apart by more than the nearest so far
@@ -616,11 +636,10 @@ def _sight(g: SceneGeometry) -> tuple[np.ndarray, np.ndarray]:
             "occluded/2 depends on the view: give the camera it is for (camera=..., one of "
             f"{camera_names(g.m)})"
         )
-    gids, local, owner = g.layout.points
-    cast = g.wanted("occluded").any(axis=1)[owner]
-    if not cast.any():
+    gids, local, owner = g.layout.cast(g.wanted("occluded"))
+    if not len(gids):
         return np.zeros((g.n, g.n)), np.zeros(g.n)
-    pts, owner = _placed(g.d, gids[cast], local[cast]), owner[cast]
+    pts = _placed(g.d, gids, local)
     origin = g.d.cam_xpos[g.camera_id].copy()
     vec = pts - origin
     length = np.linalg.norm(vec, axis=1)
@@ -684,10 +703,10 @@ ORACLES: dict[str, Callable[[SceneGeometry], np.ndarray]] = {
 
 class _Plan(NamedTuple):
     """One ``oracle_atoms`` request, worked out once: the ``SceneGeometry`` focus, and per
-    predicate the flat (n * n) indices of its atoms and their names, in the answer's order."""
+    predicate the (i, j) index pairs of its atoms and their names, in the answer's order."""
 
     focus: dict[str, np.ndarray] | None
-    reads: list[tuple[str, np.ndarray, list[str]]]
+    reads: list[tuple[str, list[list[int]], list[str]]]
 
 
 def _plan(names: tuple[str, ...], predicates: Mapping[str, int], atoms) -> _Plan:
@@ -719,9 +738,8 @@ def _plan(names: tuple[str, ...], predicates: Mapping[str, int], atoms) -> _Plan
     every = ~np.eye(n, dtype=bool)
     reads = []
     for pred in predicates:
-        rows, cols = np.nonzero(every if focus is None else focus[pred])
-        texts = [format_atom(pred, (names[i], names[j])) for i, j in zip(rows, cols, strict=True)]
-        reads.append((pred, rows * n + cols, texts))
+        pairs = np.argwhere(every if focus is None else focus[pred]).tolist()
+        reads.append((pred, pairs, [format_atom(pred, (names[i], names[j])) for i, j in pairs]))
     return _Plan(focus, reads)
 
 
@@ -767,9 +785,8 @@ def oracle_atoms(
             f"{camera_names(geometry.m)}"
         )
     found: dict[str, int] = {}
-    for pred, flat, texts in plan.reads:
-        if not texts:
-            continue
-        values = geometry.value(pred).reshape(-1)[flat].astype(int).tolist()
-        found.update(zip(texts, values, strict=True))
+    for pred, pairs, texts in plan.reads:
+        if texts:
+            rows = geometry.value(pred).tolist()
+            found.update(zip(texts, (int(rows[i][j]) for i, j in pairs), strict=True))
     return found
