@@ -70,6 +70,9 @@ FINE = 512  # fine samples per object, of which ...
 NEAR = 64  # ... this many near the other object measure a pair's surface gap
 _SHUFFLE = np.random.default_rng(0).permutation(FINE)
 REFINE_COS = 0.8  # a pair whose coarse pointing cosine passes this is measured on every point
+_CORNERS = np.array(list(np.ndindex(2, 2, 2)), bool)  # a box's corners: low or high per axis
+_UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # a symmetric 3 x 3 matrix's entries
+_SYMMETRIC = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])  # where each of its 9 entries is in _UPPER
 END = 0.25  # the share of an object's length at either end of its axis that describes the end
 
 
@@ -184,9 +187,7 @@ def _points(view, mask: np.ndarray, camera: str, spec: FeatureSpec):
 def _project_boxes(low, high, view, shape) -> np.ndarray:
     """(n, 4) pixel rectangles of the objects' world boxes seen by one camera, clipped."""
     n = len(low)
-    corners = np.stack(
-        [np.where(np.array(bits)[None], high, low) for bits in np.ndindex(2, 2, 2)], 1
-    )  # (n, 8, 3)
+    corners = np.where(_CORNERS, high[:, None], low[:, None])  # (n, 8, 3)
     e = np.asarray(view.extrinsics, dtype=np.float64)
     k = np.asarray(view.intrinsics, dtype=np.float64)
     cam = (corners - e[:3, 3]) @ e[:3, :3]
@@ -229,34 +230,25 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
     mean_depth = depth_sum / np.maximum(pixels, 1)
     count = pixels.sum(1)
     safe = np.maximum(count, 1)[:, None]
+    seen = count > 0
     centroid = np.stack([np.bincount(lab, weights=p[:, i], minlength=n) for i in range(3)], 1)
     centroid = centroid / safe  # a float even when no object has a pixel
-    second = (
-        np.stack(
-            [
-                np.bincount(lab, weights=p[:, i] * p[:, j], minlength=n)
-                for i in range(3)
-                for j in range(3)
-            ],
-            1,
-        ).reshape(n, 3, 3)
-        / safe[..., None]
-    )
+    upper = [np.bincount(lab, weights=p[:, i] * p[:, j], minlength=n) for i, j in _UPPER]
+    second = np.stack(upper, 1)[:, _SYMMETRIC].reshape(n, 3, 3) / safe[..., None]
+    order = np.argsort(lab.astype(np.int16) if n < 2**15 else lab, kind="stable")
+    sp, sl = p[order], lab[order]
+    starts = np.searchsorted(sl, np.arange(n))
+    ends = np.searchsorted(sl, np.arange(n), side="right")
+    low, high = np.zeros((n, 3)), np.zeros((n, 3))
+    if seen.any():
+        # unseen objects have empty segments, so each reduction runs to its object's end
+        low[seen] = np.minimum.reduceat(sp, starts[seen])
+        high[seen] = np.maximum.reduceat(sp, starts[seen])
     cov = second - centroid[:, :, None] * centroid[:, None, :]
     eigval, eigvec = np.linalg.eigh(cov + 1e-12 * np.eye(3))
     spread = np.sqrt(np.clip(eigval[:, ::-1], 0, None))
     axis = eigvec[:, :, 2]
     axis = axis * np.where(axis[np.arange(n), np.abs(axis).argmax(1)] < 0, -1.0, 1.0)[:, None]
-    order = np.argsort(lab, kind="stable")
-    sp, sl = p[order], lab[order]
-    starts = np.searchsorted(sl, np.arange(n))
-    ends = np.searchsorted(sl, np.arange(n), side="right")
-    low, high = np.zeros((n, 3)), np.zeros((n, 3))
-    seen = count > 0
-    if seen.any():
-        # unseen objects have empty segments, so each reduction runs to its object's end
-        low[seen] = np.minimum.reduceat(sp, starts[seen])
-        high[seen] = np.maximum.reduceat(sp, starts[seen])
     samples = _spread(sp, starts, ends, spec.points)
     fine = _spread(sp, starts, ends, FINE)
     samples[~seen], fine[~seen] = 0.0, 0.0
@@ -320,6 +312,13 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
 def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     """(P, pair_dim) features of the ordered pairs ``pairs[:, 0] -> pairs[:, 1]``."""
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    keys, inverse = np.unique(pairs[:, 0] * max(g.n, 1) + pairs[:, 1], return_inverse=True)
+    if len(keys) < len(pairs):  # each distinct pair once (atoms of several predicates share)
+        return _pair_features(g, np.stack(np.divmod(keys, g.n), 1))[inverse.reshape(-1)]
+    return _pair_features(g, pairs)
+
+
+def _pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     a, b = pairs[:, 0], pairs[:, 1]
     ca, cb = g.centroid[a], g.centroid[b]
     offset = cb - ca
@@ -327,19 +326,19 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     lo_a, hi_a, lo_b, hi_b = g.low[a], g.high[a], g.low[b], g.high[b]
     gap = np.maximum(lo_b - hi_a, lo_a - hi_b)
     box_distance = np.linalg.norm(np.maximum(gap, 0.0), axis=1)
-    sa, sb = g.samples[a], g.samples[b]  # (P, K, 3)
+    samples = g.samples.transpose(0, 2, 1)  # (n, 3, K): one row per coordinate
+    sa, sb = samples[a], samples[b]  # (P, 3, K)
     surface, surface_q10, contact = _surface_gaps(g, a, b)
     inter = np.prod(np.maximum(np.minimum(hi_a, hi_b) - np.maximum(lo_a, lo_b), 0.0), axis=1)
     vol_a = np.prod(np.maximum(hi_a - lo_a, 1e-3), axis=1)
     vol_b = np.prod(np.maximum(hi_b - lo_b, 1e-3), axis=1)
     margin = 0.01
-    in_b = ((sa >= lo_b[:, None] - margin) & (sa <= hi_b[:, None] + margin)).all(-1).mean(1)
+    inside = (sa >= lo_b[..., None] - margin) & (sa <= hi_b[..., None] + margin)
+    in_b = (inside[:, 0] & inside[:, 1] & inside[:, 2]).mean(1)
     footprint = np.minimum(ca[:, :2] - lo_b[:, :2], hi_b[:, :2] - ca[:, :2])
     # the top of b's surface right under a's footprint (b's top where nothing lies under a)
-    under = ((sb[..., :2] >= lo_a[:, None, :2]) & (sb[..., :2] <= hi_a[:, None, :2])).all(
-        -1
-    )  # (P, K)
-    top = np.where(under, sb[..., 2], -np.inf).max(1)
+    over = (sb[:, :2] >= lo_a[:, :2, None]) & (sb[:, :2] <= hi_a[:, :2, None])  # (P, 2, K)
+    top = np.where(over[:, 0] & over[:, 1], sb[:, 2], -np.inf).max(1)
     top = np.where(np.isfinite(top), top, hi_b[:, 2])
     rise = lo_a[:, 2] - top
     rise_box = lo_a[:, 2] - hi_b[:, 2]
@@ -348,8 +347,8 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     axis = g.axis[a] * np.where(towards, 1.0, -1.0)[:, None]
     point_cos_centre = (offset * axis).sum(1) / np.maximum(distance, 1e-6)
     front = np.where(towards, 0, 1)  # which of a's ends (+axis, -axis) faces b
-    front_cos, front_miss = _pointing(g, a, b, axis, g.reach[a, front])
-    back_cos, back_miss = _pointing(g, a, b, -axis, g.reach[a, 1 - front])
+    front_cos, front_miss = _pointing(g, sb, a, b, axis, g.reach[a, front])
+    back_cos, back_miss = _pointing(g, sb, a, b, -axis, g.reach[a, 1 - front])
     front_shape, back_shape = g.ends[a, front], g.ends[a, 1 - front]
     columns = [
         offset,
@@ -390,46 +389,50 @@ def _ends(fine: np.ndarray, centroid: np.ndarray, eigvec: np.ndarray, axis: np.n
     """Per object: how far its points reach along ``+axis`` and ``-axis`` (n, 2), and the
     width and thickness (spreads along the middle and minor principal axes) of the points in
     the last ``END`` of its length at either end (n, 2, 2)."""
-    along = ((fine - centroid[:, None]) * axis[:, None]).sum(-1)  # (n, FINE)
+    along = ((fine - centroid[:, None]) @ axis[:, :, None])[..., 0]  # (n, FINE)
     top, bottom = along.max(1), along.min(1)
     cut = END * (top - bottom)
-    across = np.einsum("nkj,nji->nki", fine, eigvec[:, :, 1::-1])  # middle, minor axis
+    across = fine @ eigvec[:, :, 1::-1]  # (n, FINE, 2): middle, minor axis
     shape = []
     for at_end in (along >= (top - cut)[:, None], along <= (bottom + cut)[:, None]):
-        weight = at_end / np.maximum(at_end.sum(1, keepdims=True), 1)
-        mean = (across * weight[..., None]).sum(1, keepdims=True)
-        shape.append(np.sqrt(((across - mean) ** 2 * weight[..., None]).sum(1)))
+        weight = (at_end / np.maximum(at_end.sum(1, keepdims=True), 1))[:, None]  # (n, 1, FINE)
+        mean = weight @ across
+        shape.append(np.sqrt((weight @ (across - mean) ** 2)[:, 0]))
     return np.stack([top, -bottom], 1), np.stack(shape, 1)
 
 
 def _cone(v: np.ndarray, axis: np.ndarray):
-    """Cosine to ``axis`` (rows of ``v``: directions from an end) and, for points ahead of
-    the end, the distance from the axis line (1 m behind it)."""
-    along = (v * axis).sum(-1)
-    length = np.maximum(np.linalg.norm(v, axis=-1), 1e-6)
-    perp = np.sqrt(np.maximum(length**2 - along**2, 0.0))
-    return along / length, np.where(along > 0, perp, 1.0)
+    """Cosine to ``axis`` of directions ``v`` from an end (coordinates first: ``v[0]`` the
+    x components, ...) and, for points ahead of the end, the squared distance from the axis
+    line (1 behind it)."""
+    along = v[0] * axis[0] + v[1] * axis[1] + v[2] * axis[2]
+    length = np.maximum(np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]), 1e-6)
+    return along / length, np.where(along > 0, np.maximum(length**2 - along**2, 0.0), 1.0)
 
 
-def _pointing(g: Geometry, a: np.ndarray, b: np.ndarray, axis: np.ndarray, reach: np.ndarray):
+def _pointing(g: Geometry, sb: np.ndarray, a: np.ndarray, b: np.ndarray, axis: np.ndarray, reach):
     """Per pair, from the end of a that ``axis`` leads to (``reach`` from a's centroid): the
     largest cosine between the axis and the direction to a point of b, and the smallest
-    distance of a point of b ahead of that end from the axis line. b's coarse samples first;
-    a pair near the cone is measured on every point of b, all such pairs in one pass."""
+    distance of a point of b ahead of that end from the axis line. b's coarse samples first
+    (``sb``, (P, 3, K)); a pair near the cone is measured on every point of b, all such pairs
+    in one pass."""
     tip = g.centroid[a] + axis * reach[:, None]
-    cos, miss = _cone(g.samples[b] - tip[:, None], axis[:, None])
+    cos, miss = _cone((sb - tip[..., None]).transpose(1, 0, 2), axis.T[..., None])
     cos, miss = cos.max(1), miss.min(1)
     refine = np.flatnonzero(cos > REFINE_COS)
-    sizes = g.segments[b[refine], 1] - g.segments[b[refine], 0]
-    refine, sizes = refine[sizes > 0], sizes[sizes > 0]  # b without points keeps the coarse one
-    if len(refine):
-        owner = np.repeat(np.arange(len(refine)), sizes)
-        first = np.cumsum(sizes) - sizes
-        index = g.segments[b[refine], 0][owner] + np.arange(sizes.sum()) - first[owner]
-        every_cos, every_miss = _cone(g.points[index] - tip[refine][owner], axis[refine][owner])
-        cos[refine] = np.maximum(cos[refine], np.maximum.reduceat(every_cos, first))
-        miss[refine] = np.minimum(miss[refine], np.minimum.reduceat(every_miss, first))
-    return cos, miss
+    for other in np.unique(b[refine]):  # every point of b against all its pairs at once
+        rows = refine[b[refine] == other]
+        points = g.points[g.segments[other, 0] : g.segments[other, 1]]
+        if not len(points):  # b without points keeps the coarse one
+            continue
+        along = points @ axis[rows].T - (tip[rows] * axis[rows]).sum(1)  # (N, R)
+        squared = (points**2).sum(1)[:, None] + (tip[rows] ** 2).sum(1)
+        squared += points @ (-2 * tip[rows]).T
+        squared = np.maximum(squared, 1e-12)
+        every_miss = np.where(along > 0, np.maximum(squared - along**2, 0.0), 1.0)
+        cos[rows] = np.maximum(cos[rows], (along / np.sqrt(squared)).max(0))
+        miss[rows] = np.minimum(miss[rows], every_miss.min(0))
+    return cos, np.sqrt(miss)
 
 
 def _spread(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, k: int) -> np.ndarray:
@@ -443,21 +446,50 @@ def _spread(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, k: int) ->
     return points[np.minimum(picks, len(points) - 1)]
 
 
-def _squared_distances(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def _squared_distances(x: np.ndarray, y: np.ndarray, x_ok=None, y_ok=None) -> np.ndarray:
     """(P, I, J) squared Euclidean distances of two batches of point sets (one batched
-    product; take the square root after reducing)."""
-    squared = (
-        (x**2).sum(-1)[:, :, None] + (y**2).sum(-1)[:, None, :] - 2 * (x @ y.transpose(0, 2, 1))
-    )
-    return np.maximum(squared, 0.0)
+    product; clip at 0 and take the square root after reducing), ``inf`` on the rows of ``x``
+    not ``x_ok`` and the columns of ``y`` not ``y_ok``."""
+    xx, yy = (x**2).sum(-1), (y**2).sum(-1)
+    if x_ok is not None:
+        xx, yy = np.where(x_ok, xx, np.inf), np.where(y_ok, yy, np.inf)
+    squared = xx[:, :, None] + yy[:, None, :]
+    squared += x @ (-2 * y).transpose(0, 2, 1)
+    return squared
+
+
+def _nearest(squared: np.ndarray, axis: int) -> np.ndarray:
+    """Distances to the nearest point, from :func:`_squared_distances` reduced over ``axis``."""
+    return np.sqrt(np.maximum(squared.min(axis), 0.0))
 
 
 def _nearest_first(points: np.ndarray, near: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per row, the first ``k`` of the points flagged ``near`` in a fixed shuffled order (then
-    unflagged ones, when fewer are), in no particular order, and their flags."""
-    rank = np.where(near[:, _SHUFFLE], 0, FINE) + np.arange(FINE)
-    index = _SHUFFLE[np.argpartition(rank, k - 1, axis=1)[:, :k]]
-    return np.take_along_axis(points, index[..., None], 1), np.take_along_axis(near, index, 1)
+    """Per row, the first ``k`` of the points flagged ``near`` (then unflagged ones, when
+    fewer are), in no particular order, and their flags; ``points`` (P, 3, FINE) and ``near``
+    in the fixed shuffled order of :func:`_surface_gaps`."""
+    rank = np.where(near, 0, FINE) + np.arange(FINE)
+    index = np.argpartition(rank, k - 1, axis=1)[:, :k]
+    picked = np.take_along_axis(points, index[:, None, :], 2).transpose(0, 2, 1)
+    return picked, np.take_along_axis(near, index, 1)
+
+
+def _near_box(points: np.ndarray, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """(P, FINE) whether each of ``points`` (P, 3, FINE) lies in the box ``centre +- half``."""
+    inside = np.abs(points - centre[..., None]) <= half[..., None]
+    return inside[:, 0] & inside[:, 1] & inside[:, 2]
+
+
+def _quantile_10(values: np.ndarray) -> np.ndarray:
+    """Per row, the 10th percentile (``np.quantile``'s linear method, computed as it does)."""
+    virtual = (values.shape[1] - 1) * 0.1
+    below = int(np.floor(virtual))
+    above = min(below + 1, values.shape[1] - 1)
+    t = virtual - below
+    part = np.partition(values, (below, above), axis=1)
+    low, high = part[:, below], part[:, above]
+    if t >= 0.5:
+        return high - (high - low) * (1 - t)
+    return low + (high - low) * t
 
 
 def _surface_gaps(g: Geometry, a: np.ndarray, b: np.ndarray):
@@ -466,19 +498,31 @@ def _surface_gaps(g: Geometry, a: np.ndarray, b: np.ndarray):
 
     A coarse pass over each object's ``K`` samples bounds the gap; then, for each object, up to
     ``NEAR`` of its ``FINE`` samples that lie near the other's box are compared exactly (one
-    batched distance computation for all pairs)."""
-    coarse = np.sqrt(_squared_distances(g.samples[a], g.samples[b]).min(2))  # (P, K)
+    batched distance computation for all pairs). Both orders of two objects share one distance
+    matrix, read by rows for one and by columns for the other."""
+    n = max(g.n, 1)
+    keys, which = np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_inverse=True)
+    which, flip = which.reshape(-1), a > b  # pair i reads unordered pair which[i], transposed?
+    u, v = np.divmod(keys, n)
+
+    def by_pair(rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
+        return np.where(flip[:, None], columns[which], rows[which])
+
+    coarse_squared = _squared_distances(g.samples[u], g.samples[v])  # (U, K, K)
+    coarse = by_pair(_nearest(coarse_squared, 2), _nearest(coarse_squared, 1))  # (P, K)
     surface = coarse.min(1)
-    q10 = np.quantile(coarse, 0.1, axis=1)
-    margin = (surface + 0.01)[:, None, None]
+    q10 = _quantile_10(coarse)
+    # each unordered pair's fine samples near the other's box (coordinates first, shuffled)
+    margin = _nearest(coarse_squared, 2).min(1) + 0.01
+    fine = g.fine[:, _SHUFFLE].transpose(0, 2, 1)  # (n, 3, FINE)
     centre, half = (g.high + g.low) / 2, (g.high - g.low) / 2
-    fa, fb = g.fine[a], g.fine[b]
-    near_a = (np.abs(fa - centre[b][:, None]) <= half[b][:, None] + margin).all(-1)
-    near_b = (np.abs(fb - centre[a][:, None]) <= half[a][:, None] + margin).all(-1)
-    pa, va = _nearest_first(fa, near_a, NEAR)
-    pb, vb = _nearest_first(fb, near_b, NEAR)
-    d = np.sqrt(np.where(vb[:, None, :], _squared_distances(pa, pb), np.inf).min(2))  # (P, NEAR)
-    d = np.where(va, d, np.inf)
+    fu, fv = fine[u], fine[v]
+    near_u = _near_box(fu, centre[v], half[v] + margin[:, None])
+    near_v = _near_box(fv, centre[u], half[u] + margin[:, None])
+    pu, ok_u = _nearest_first(fu, near_u, NEAR)
+    pv, ok_v = _nearest_first(fv, near_v, NEAR)
+    squared = _squared_distances(pu, pv, ok_u, ok_v)  # (U, NEAR, NEAR)
+    d = by_pair(_nearest(squared, 2), _nearest(squared, 1))  # (P, NEAR), inf where not near
     valid = np.isfinite(d).sum(1)
     refined = d.min(1)
     surface = np.minimum(surface, refined)
@@ -487,7 +531,7 @@ def _surface_gaps(g: Geometry, a: np.ndarray, b: np.ndarray):
     q10 = np.where(
         valid > 0, np.minimum(q10, np.take_along_axis(ranked, at[:, None], 1)[:, 0]), q10
     )
-    share = near_a.mean(1)  # of a's points, the share near b
+    share = by_pair(near_u.mean(1)[:, None], near_v.mean(1)[:, None])[:, 0]  # of a's points
     contact = np.where(valid > 0, (d < CONTACT).sum(1) / np.maximum(valid, 1) * share, 0.0)
     return surface, q10, contact
 
