@@ -153,30 +153,32 @@ class _Layout:
     def cast(self, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The sample points (geoms, positions in them, owners) of the instances with a wanted
         ``occluded`` atom (rows of the (n, n) mask ``wanted``)."""
-        key = wanted.tobytes()
-        if key not in self._casts:
+
+        def build() -> tuple:
             keep = wanted.any(axis=1)[self.points[2]]
-            self._casts[key] = tuple(x[keep] for x in self.points)
-        return self._casts[key]
+            return tuple(x[keep] for x in self.points)
+
+        return _recent(self._casts, wanted.tobytes(), build, _REQUESTS_PER_LAYOUT)
 
     def candidate_pairs(self, todo: np.ndarray) -> tuple[np.ndarray, ...]:
         """The collision geom pairs of the instance pairs ``todo`` (a symmetric (n, n) mask):
         their indices into ``geoms["collision"]`` (a, b) and their geom ids."""
-        key = todo.tobytes()
-        if key not in self._pairs:
+
+        def build() -> tuple:
             rows, cols = np.nonzero(todo & self.upper)
             found = [self.geom_pairs[i][j] for i, j in zip(rows, cols, strict=True)]
             a, b = (np.concatenate([np.zeros(0, int), *(p[k] for p in found)]) for k in (0, 1))
             gids = self.geoms["collision"][0]
-            self._pairs[key] = (a, b, gids[a], gids[b])
-        return self._pairs[key]
+            return a, b, gids[a], gids[b]
+
+        return _recent(self._pairs, todo.tobytes(), build, _REQUESTS_PER_LAYOUT)
 
 
 _LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # sim -> {names: _Layout}
 _LAYOUTS_PER_SIM = 64  # a scene library poses many subsets of its instances: keep the latest
 
 
-_PLANS_PER_LAYOUT = 16
+_REQUESTS_PER_LAYOUT = 16  # plans, cast points, candidate pairs kept per layout
 
 
 def _layout(env, names: tuple[str, ...]) -> _Layout:
@@ -777,7 +779,7 @@ def oracle_atoms(
             raise ValueError(f"object(s) {missing} are not in this scene; it has {sorted(table)}")
     layout = _layout(env, names)
     key = (tuple(predicates.items()), None if atoms is None else frozenset(atoms))
-    plan = _recent(layout.plans, key, lambda: _plan(names, predicates, atoms), _PLANS_PER_LAYOUT)
+    plan = _recent(layout.plans, key, lambda: _plan(names, predicates, atoms), _REQUESTS_PER_LAYOUT)
     geometry = SceneGeometry(env, list(names), thresholds, camera=camera, focus=plan.focus)
     if "occluded" in predicates and camera is None:
         raise ValueError(
