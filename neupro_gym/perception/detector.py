@@ -80,16 +80,45 @@ def label_boxes(labels: np.ndarray, n: int) -> np.ndarray:
     boxes = np.full((n, 4), -1, np.int64)
     if n == 0:
         return boxes
-    onehot = labels[None] == np.arange(1, n + 1)[:, None, None]
-    rows, cols = onehot.any(2), onehot.any(1)
-    present = rows.any(1)
     height, width = labels.shape
+    # which rows and which columns each label (0: background) occupies
+    flat = labels.astype(np.int64).ravel()
+    rows = np.bincount(
+        flat * height + np.repeat(np.arange(height), width), minlength=(n + 1) * height
+    )
+    cols = np.bincount(flat * width + np.tile(np.arange(width), height), minlength=(n + 1) * width)
+    rows, cols = rows.reshape(-1, height)[1 : n + 1] > 0, cols.reshape(-1, width)[1 : n + 1] > 0
+    present = rows.any(1)
     y0 = rows.argmax(1)
     y1 = height - rows[:, ::-1].argmax(1)
     x0 = cols.argmax(1)
     x1 = width - cols[:, ::-1].argmax(1)
     boxes[present] = np.stack([x0, y0, x1, y1], 1)[present]
     return boxes
+
+
+class LabelBoxes(Mapping):
+    """``camera -> label_boxes(masks[camera], n)``, each computed when first read (features
+    need only the masks).
+
+    >>> boxes = LabelBoxes({"cam": np.array([[0, 1], [0, 1]])}, 2)
+    >>> list(boxes), boxes["cam"].tolist()
+    (['cam'], [[1, 0, 2, 2], [-1, -1, -1, -1]])
+    """
+
+    def __init__(self, masks: Mapping[str, np.ndarray], n: int) -> None:
+        self._masks, self._n, self._boxes = masks, n, {}
+
+    def __getitem__(self, camera: str) -> np.ndarray:
+        if camera not in self._boxes:
+            self._boxes[camera] = label_boxes(self._masks[camera], self._n)
+        return self._boxes[camera]
+
+    def __iter__(self):
+        return iter(self._masks)
+
+    def __len__(self) -> int:
+        return len(self._masks)
 
 
 class SegmentationDetector:
@@ -120,7 +149,7 @@ class SegmentationDetector:
             raise ValueError(f"frame {i}: no camera views to detect objects in")
         names = tuple(frame.objects)
         classes = tuple(self.class_map(n, c) for n, c in frame.objects.items())
-        boxes, masks = {}, {}
+        masks = {}
         for camera, view in frame.views.items():
             if view.labels is None:
                 raise ValueError(f"frame {i}, camera {camera!r}: no segmentation labels")
@@ -130,5 +159,5 @@ class SegmentationDetector:
                     f"frame {i}, camera {camera!r}: label {top} but only {len(names)} objects"
                 )
             masks[camera] = view.labels
-            boxes[camera] = label_boxes(view.labels, len(names))
+        boxes = LabelBoxes(masks, len(names))
         return Detection(names, classes, boxes, masks, np.zeros((len(names), 0), np.float32))
