@@ -213,7 +213,8 @@ def main() -> None:
     runs.sort(key=lambda run: (list(VARIANTS).index(run["variant"]), run["seed"]))
     rows = summarise(runs)
     print(table(rows, args.timesteps, args.cost_limit))
-    print(f"{len(runs)} runs in {elapsed / 60:.1f} min wall ({args.jobs} at once)")
+    print(f"{len(jobs)} runs trained in {elapsed / 60:.1f} min wall ({args.jobs} at once)", end="")
+    print(f", {len(runs) - len(jobs)} reused" if len(runs) > len(jobs) else "")
     plot = args.plot or (str(Path(args.json).with_suffix(".png")) if args.json else None)
     if plot:
         plot_runs([run["run"] for run in runs], plot)
