@@ -134,9 +134,17 @@ class SafetyJudge(nn.Module):
         with torch.no_grad():
             percept = self.perception.perceive(frames)
             batch, values = percept.batch, percept.values
-            rules = self.reasoner(batch, values)
+            nodes = None
+            if isinstance(self.reasoner, GraphReasoner):  # the rule values: its last nodes
+                nodes = self.reasoner.node_values(batch, values)
+                rules = nodes[len(nodes) - batch.num_scenes * len(self.program.violations) :]
+                rules = rules.view(batch.num_scenes, -1)
+            else:
+                rules = self.reasoner(batch, values)
             if bool((rules >= explain_above).any()):
-                explanations = explain(batch, values, top_k=top_k, reasoner=self.reasoner)
+                explanations = explain(
+                    batch, values, top_k=top_k, reasoner=self.reasoner, node_values=nodes
+                )
             else:
                 explanations = [
                     {

@@ -78,6 +78,7 @@ def explain(
     top_k: int = 3,
     *,
     reasoner: Reasoner | None = None,
+    node_values: Tensor | None = None,
 ) -> list[dict[str, Explanation]]:
     """Per scene, ``violation name -> Explanation`` with the ``top_k`` groundings by value.
 
@@ -85,14 +86,15 @@ def explain(
     batch's program; default: a :class:`GraphReasoner` at the default temperature) gives the
     value of every node, from which each grounding's value is its product of literal values.
     The groundings are picked with tensor operations; Python work is proportional to the
-    number of explained groundings (at most scenes x violations x ``top_k``).
+    number of explained groundings (at most scenes x violations x ``top_k``). A caller that
+    has ``reasoner.node_values(batch, values)`` already passes it as ``node_values``.
     """
     if top_k < 0:
         raise ValueError(f"top_k must be >= 0, got {top_k}")
     program = batch.program
     reasoner = GraphReasoner(program) if reasoner is None else reasoner
     with torch.no_grad():
-        v = reasoner.node_values(batch, values)
+        v = reasoner.node_values(batch, values) if node_values is None else node_values
         if v.shape != (batch.num_values,):
             raise ValueError(
                 f"{type(reasoner).__name__}.node_values gave shape {tuple(v.shape)}, expected "
