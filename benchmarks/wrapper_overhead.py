@@ -1,7 +1,8 @@
 """What the safety wrapper adds to a robosuite step, measured interleaved in one run.
 
-Variants, each timed over the same number of steps, in rounds that alternate them (so drift of
-this shared machine cancels out):
+Variants, each timed over the same number of steps, in rounds that alternate them every
+``--chunk`` steps (so drift of this shared machine cancels out); each figure is the median over
+the chunks of all rounds:
 
   (a) bare        the robosuite task behind RobosuiteGymEnv, state only
   (b) render      (a) plus rendering the model's cameras with the model's passes
@@ -18,6 +19,7 @@ vector_per_env_ratio_8 = per-env judge time at 8 envs / at 1 <= 0.5. ``--soak N`
 oracle-wrapped env N times and reports resident memory at the start and the end.
 
     python benchmarks/wrapper_overhead.py [--env CarryPastPerson] [--steps 100] [--rounds 3]
+                                          [--chunk 5]
                                           [--actions zero|random] [--soak N] [--json out.json]
 
 On plain Lift no rule can see anything (no person, laptop or knife), so the wrapper judges it
@@ -78,6 +80,7 @@ def main() -> None:
     parser.add_argument("--env", default="CarryPastPerson", help="robosuite task")
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--chunk", type=int, default=5, help="steps of one variant in a row")
     parser.add_argument("--soak", type=int, default=0, metavar="N")
     parser.add_argument(
         "--actions",
@@ -118,10 +121,12 @@ def main() -> None:
         _step_ms(env, 5, render if env is envs.get("render") else None, random)  # warm-up
     load_start = os.getloadavg()[0]
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in envs}
+    chunk = max(1, min(args.chunk, args.steps))
     for _ in range(args.rounds):
-        for name, env in envs.items():
-            extra = render if name == "render" else None
-            times[name].append(_step_ms(env, args.steps, extra, random))
+        for _ in range(max(1, args.steps // chunk)):
+            for name, env in envs.items():
+                extra = render if name == "render" else None
+                times[name].append(_step_ms(env, chunk, extra, random))
     ms = {name: statistics.median(t[0] for t in values) for name, values in times.items()}
     cpu_ms = {name: statistics.median(t[1] for t in values) for name, values in times.items()}
 
