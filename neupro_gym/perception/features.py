@@ -19,7 +19,7 @@ names a class, so a head trained on cups works on mugs.
 >>> import numpy as np
 >>> spec = FeatureSpec(cameras=("cam",))
 >>> len(spec.unary_names()) == spec.unary_dim, spec.pair_dim
-(True, 30)
+(True, 31)
 """
 
 from __future__ import annotations
