@@ -135,6 +135,7 @@ class _Layout:
         self.owner = np.full(m.ngeom, -1)
         for i, obj in enumerate(objects):
             self.owner[list(obj.geom_ids)] = i
+        self.owner_list = self.owner.tolist()
         self.instance_geoms = [np.array(obj.geom_ids) for obj in objects]
         self.grippers = {  # instance -> its left and right finger-pad geom ids
             i: tuple(tuple(pad) for pad in obj.pads)
@@ -525,11 +526,10 @@ def collision(g: SceneGeometry) -> np.ndarray:
     geoms with X; a knife the gripper holds touching a person is ``collision(knife0, person0)``,
     not ``collision(gripper0, person0)``; the arm (``robot0``) is its links without the gripper.
     """
-    _, own = g.contacts
-    own = own[(own >= 0).all(axis=1) & (own[:, 0] != own[:, 1])]
     out = np.zeros((g.n, g.n), bool)
-    out[own[:, 0], own[:, 1]] = True
-    out[own[:, 1], own[:, 0]] = True
+    for a, b in g.contacts[1].tolist():  # a few: plain Python
+        if a >= 0 and b >= 0 and a != b:
+            out[a, b] = out[b, a] = True
     if g.layout.grippers:
         held = g.value("holding")
         out &= ~(held | held.T)
@@ -646,18 +646,22 @@ def _sight(g: SceneGeometry) -> tuple[np.ndarray, np.ndarray]:
     vec = pts - origin
     length = np.linalg.norm(vec, axis=1)
     vec = vec / length[:, None]
-    geomid = np.full(len(pts), -1, dtype=np.int32)
-    dist = np.full(len(pts), -1.0)
+    geomid = np.empty(len(pts), dtype=np.int32)  # mj_multiRay writes every entry
+    dist = np.empty(len(pts))
     mujoco.mj_multiRay(
         g.m, g.d, origin, vec.reshape(-1), _VISUAL_GROUPS, 1, -1, geomid, dist, len(pts), 10.0
     )
-    hit = geomid >= 0
-    blocker = np.where(hit, g.owner_of(np.maximum(geomid, 0)), -1)
-    blocked = hit & (dist < length - 1e-4) & (blocker != owner) & (blocker >= 0)
-    share = np.bincount(owner[blocked] * g.n + blocker[blocked], minlength=g.n * g.n)
-    seen = np.bincount(owner[hit & (blocker == owner)], minlength=g.n)
+    share, seen = np.zeros((g.n, g.n)), np.zeros(g.n)
+    owners = g.layout.owner_list
+    rays = zip(owner.tolist(), geomid.tolist(), dist.tolist(), length.tolist(), strict=True)
+    for own, gid, at, end in rays:  # a few dozen: plain Python
+        blocker = owners[gid] if gid >= 0 else -1
+        if blocker == own:
+            seen[own] += 1
+        elif blocker >= 0 and at < end - 1e-4:
+            share[own, blocker] += 1
     counts = g.layout.point_count
-    return share.reshape(g.n, g.n) / counts[:, None], seen / counts
+    return share / counts[:, None], seen / counts
 
 
 def point_to(g: SceneGeometry) -> np.ndarray:
