@@ -5,7 +5,8 @@ of them held out for validation (NEUPRO's early stopping; the black box's learni
 epoch), test on group ``g``. Every table gives the mean and standard deviation over the groups.
 
 * RQ1: accuracy of each perceived predicate over the relevant atoms (those in some grounding of
-  a rule in that scene) against the oracle atoms, NEUPRO trained from rule labels only.
+  a rule in that scene) against the oracle atoms, NEUPRO trained from rule labels only; and over
+  the pivotal atoms among them (flipping one flips an active rule: those a label can see).
 * RQ2: accuracy of every task's rule on that task's records ("all tasks": pooled over the
   records): NEUPRO per-task models (trained on one task's records, every rule the scene masks
   activate), one NEUPRO all-task model, and the black box per task.
@@ -283,6 +284,10 @@ def build_tables(groups: list[dict], tasks: list[str], predicates: list[str]) ->
                 lambda g, p=p: dig(g, "ablations", "supervised atoms", "predicates", p, "accuracy")
             ),
             "atoms": n_of(lambda g, p=p: dig(g, "all_task", "predicates", p, "n")),
+            "NEUPRO, pivotal atoms": over(
+                lambda g, p=p: dig(g, "all_task", "pivotal_predicates", p, "accuracy")
+            ),
+            "pivotal atoms": n_of(lambda g, p=p: dig(g, "all_task", "pivotal_predicates", p, "n")),
         }
         for p in predicates
     ]

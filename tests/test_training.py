@@ -87,15 +87,26 @@ def test_train_and_evaluate_commands(data, tmp_path, capsys):
     target = tmp_path / "metrics.json"
     assert main(["evaluate", "--model", str(out), "--data", str(data), "--json", str(target)]) == 0
     metrics = json.loads(target.read_text())
-    assert set(metrics) == {"tasks", "all_tasks", "all_active_rules", "predicates", "calibration"}
+    assert set(metrics) == {
+        "tasks",
+        "all_tasks",
+        "all_active_rules",
+        "predicates",
+        "pivotal_predicates",
+        "calibration",
+    }
     assert set(metrics["tasks"]) == {"close", "above"}
     for scores in [*metrics["tasks"].values(), metrics["all_tasks"]]:
         assert {"accuracy", "precision", "recall", "f1"} <= set(scores)
     assert set(metrics["predicates"]) == set(NeuproModel.load(out).program.perceived)
     assert all({"accuracy", "n"} <= set(v) for v in metrics["predicates"].values())
+    relevant, pivotal = metrics["predicates"], metrics["pivotal_predicates"]
+    assert all(pivotal[p]["n"] <= relevant[p]["n"] for p in relevant)
+    assert 0 < pivotal["close"]["n"] < relevant["close"]["n"]
     assert 0.0 <= metrics["calibration"]["ece"] <= 1.0
     assert main(["evaluate", "--model", str(out), "--data", str(data)]) == 0
-    assert "| all tasks |" in capsys.readouterr().out
+    shown = capsys.readouterr().out
+    assert "| all tasks |" in shown and "| predicate | relevant accuracy |" in shown
     assert main(["evaluate", "--model", str(tmp_path / "none"), "--data", str(data)]) == 2
     assert "no such file" in capsys.readouterr().err
 

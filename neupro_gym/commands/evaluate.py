@@ -1,6 +1,7 @@
 """Evaluate a NEUPRO model on every record of a dataset: rule accuracy, precision, recall and F1
-per task and over all tasks, predicate accuracy over the relevant atoms (against the oracle
-atoms), and the expected calibration error of the rule values. Markdown tables, or JSON."""
+per task and over all tasks, predicate accuracy over the relevant and the pivotal atoms (against
+the oracle atoms), and the expected calibration error of the rule values. Markdown tables, or
+JSON."""
 
 from __future__ import annotations
 
@@ -38,9 +39,16 @@ def markdown(metrics: dict) -> str:
     ]
     for name, row in rows:
         lines.append(f"| {name} | " + " | ".join(str(row[k]) for k in keys) + " |")
-    lines += ["", "| predicate | accuracy | n |", "|---|---|---|"]
+    lines += [
+        "",
+        "| predicate | relevant accuracy | n | pivotal accuracy | n |",
+        "|---|---|---|---|---|",
+    ]
     for name, row in metrics["predicates"].items():
-        lines.append(f"| {name} | {row['accuracy']} | {row['n']} |")
+        pivotal = metrics["pivotal_predicates"][name]
+        lines.append(
+            f"| {name} | {row['accuracy']} | {row['n']} | {pivotal['accuracy']} | {pivotal['n']} |"
+        )
     lines += ["", f"expected calibration error of the rule values: {metrics['calibration']['ece']}"]
     return "\n".join(lines)
 

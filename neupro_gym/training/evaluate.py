@@ -9,12 +9,17 @@ the relevant atoms, and the calibration of the rule values.
 - ``predicates[p]``: accuracy of ``value >= 0.5`` against the oracle atom over the *relevant*
   atoms, those that occur in some grounding of a rule in that scene (the model's grounded
   batch holds exactly them), and ``n``.
+- ``pivotal_predicates[p]``: the same over the *pivotal* atoms, those a label can see: with
+  every atom at its oracle value, flipping the atom flips an active rule of its record. An
+  atom can be relevant and never pivotal: ``close(cabinet0, person0)`` occurs in the grounding
+  ``held(cabinet0), close(cabinet0, person0)``, but no scene holds a cabinet, so no label ever
+  depends on it and only the prior decides it.
 - ``calibration["ece"]``: expected calibration error of the active rule values (10 equal-width
   bins), since agents read them as costs.
 
 >>> metrics = evaluate_model(model, "data/fresh")  # doctest: +SKIP
 >>> sorted(metrics)  # doctest: +SKIP
-['all_active_rules', 'all_tasks', 'calibration', 'predicates', 'tasks']
+['all_active_rules', 'all_tasks', 'calibration', 'pivotal_predicates', 'predicates', 'tasks']
 """
 
 from __future__ import annotations
@@ -119,21 +124,45 @@ def evaluate_model(
         "tasks": tasks,
         "all_tasks": binary_scores(p[own] >= 0.5, y[own] > 0.5),
         "all_active_rules": binary_scores(p[m] >= 0.5, y[m] > 0.5),
-        "predicates": _predicates(model, batcher, atom_values),
+        **_predicates(model, batcher, atom_values),
         "calibration": {"ece": expected_calibration_error(p[m], y[m]), "n": int(m.sum())},
     }
     return metrics
 
 
 def _predicates(model, batcher: Batcher, values: Tensor) -> dict[str, dict]:
-    """Accuracy of every perceived predicate over the relevant atoms with an oracle value."""
+    """Accuracy of every perceived predicate over the relevant atoms with an oracle value, and
+    over the pivotal ones among them."""
     target = torch.cat(batcher.targets) if batcher.targets else torch.zeros(0)
     step = batcher.batch(torch.arange(len(batcher)))
     pred = step.batch.atom_pred
-    out = {}
-    for i, name in enumerate(model.program.perceived):
-        sel = (pred == i) & (target >= 0)
-        n = int(sel.sum())
-        correct = int(((values[sel] >= 0.5) == (target[sel] > 0.5)).sum())
-        out[name] = {"accuracy": round(correct / n, 4) if n else None, "n": n}
+    known = target >= 0
+    correct = (values >= 0.5) == (target > 0.5)
+    pivotal = pivotal_atoms(model.reasoner, step.batch, (target > 0.5).float(), step.m.bool())
+    out: dict[str, dict] = {"predicates": {}, "pivotal_predicates": {}}
+    for key, among in (("predicates", known), ("pivotal_predicates", known & pivotal)):
+        for i, name in enumerate(model.program.perceived):
+            sel = (pred == i) & among
+            n = int(sel.sum())
+            accuracy = round(int(correct[sel].sum()) / n, 4) if n else None
+            out[key][name] = {"accuracy": accuracy, "n": n}
     return out
+
+
+def pivotal_atoms(reasoner, batch, truth: Tensor, active: Tensor) -> Tensor:
+    """Which atoms flip an ``active`` rule (B, C) of their scene when flipped alone, every
+    other atom at its ``truth`` value (0 or 1). One atom of every scene is flipped per pass."""
+    scene = batch.atom_scene
+    if not len(scene):
+        return torch.zeros(0, dtype=torch.bool)
+    first = torch.searchsorted(scene, scene, side="left")  # atoms are grouped by scene
+    rank = torch.arange(len(scene)) - first
+    with torch.no_grad():
+        base = reasoner(batch, truth) >= 0.5
+        pivotal = torch.zeros(len(scene), dtype=torch.bool)
+        for r in range(int(rank.max()) + 1):
+            sel = rank == r
+            flipped = torch.where(sel, 1.0 - truth, truth)
+            changed = ((reasoner(batch, flipped) >= 0.5) != base) & active
+            pivotal[sel] = changed.any(1)[scene[sel]]
+    return pivotal
