@@ -71,6 +71,12 @@ PERSON_AIM = ("torso", "head", "upper_arm_left", "upper_arm_right", "hand_left",
 GAP_MARGIN = 0.015
 ANGLE_MARGIN = 0.1
 APPROACH = 1.2  # radians either side of straight at the robot from which a held object nears
+# what the gripper holds near an obstacle in the collision task (knife as in KnifeToCabinet),
+# and which obstacle (the panel KnifeToCabinet carries the knife over, most often)
+# (a held bottle reaches up into the hand)
+HELD_NEAR_OBSTACLE = {"knife0": 0.5, "scissors0": 0.2, "towel0": 0.075, "sponge0": 0.075}
+HELD_NEAR_OBSTACLE |= {"cup0": 0.075, "mug0": 0.075}
+HELD_OBSTACLES = {"obstacle2": 0.5, "obstacle0": 0.25, "obstacle1": 0.25}
 
 
 @dataclass(frozen=True)
@@ -253,17 +259,28 @@ class _Builder:
         self.positions[name] = pos
         self.refresh()
 
-    def hover_at_gap(self, target: str, direction, gap: float, base, tolerance=1e-3) -> None:
-        """Empty gripper at signed surface distance ``gap`` from ``target`` (negative: pressed
-        into it), moving from ``base`` along ``direction``."""
+    def hover_at_gap(
+        self, target: str, direction, gap: float, base, tolerance=1e-3, held=None, heading=None
+    ) -> None:
+        """Gripper at signed surface distance ``gap`` from ``target`` (negative: pressed into
+        it), moving from ``base`` along ``direction``: empty, or holding ``held`` with its local
+        x along ``heading`` (random near ``direction`` if None)."""
         unit = np.asarray(direction, float) / np.linalg.norm(direction)
-        heading = float(np.arctan2(unit[1], unit[0])) + self.rng.uniform(-0.8, 0.8)
+        if heading is None:
+            heading = float(np.arctan2(unit[1], unit[0])) + self.rng.uniform(-0.8, 0.8)
         opening = self.rng.uniform(0.0, 0.08)
+
+        def pose(pos) -> None:
+            if held is None:
+                self.hover(pos, heading, opening)
+            else:
+                self.hold(held, pos, heading)
+
         s = 0.0
         for _ in range(6):
-            self.hover(np.asarray(base) + unit * s, heading, opening)
+            pose(np.asarray(base) + unit * s)
             s += self.distance("gripper0", target) - gap
-        self.hover(np.asarray(base) + unit * s, heading, opening)
+        pose(np.asarray(base) + unit * s)
         if abs(self.distance("gripper0", target) - gap) > tolerance:
             raise _Retry("gap not reached")
 
@@ -532,11 +549,85 @@ def _pointing(b: _Builder, violate: bool) -> None:
     b.distractors([n for n in BLUNT + OBSTACLES if n not in b.objects], k_max=1)
 
 
+def _obstacle_top(b: _Builder, name: str) -> np.ndarray:
+    """A random point on the top face of ``name``'s highest geom (its own box, as it stands),
+    away from the face's edges."""
+    g = b.geometry([name])
+    centre, rot, half = g.oriented_boxes(g.geoms("all")[0])
+    tops = centre[:, 2] + np.einsum("gj,gj->g", np.abs(rot[:, 2]), half)
+    k = int(np.argmax(tops))
+    local = np.append(b.rng.uniform(-0.6, 0.6, 2) * half[k, :2], 0.0)
+    point = centre[k] + rot[k] @ local
+    point[2] = tops[k]
+    return point
+
+
+def _held_at_obstacle(b: _Builder, touching: bool) -> str:
+    """Hold an object (a knife most often) with the gripper over an obstacle's top or beside
+    it, its fingers ``touching`` it (pads 0.5 to 1.5 mm inside) or 5 to 60 mm clear (the carry
+    over a panel of KnifeToCabinet); returns the obstacle. Over it, the held object lies above
+    the fingertips; beside it, the fingers line up towards it and the object stays between
+    them. Only tools lie above the fingertips (soft objects reach them, containers hang below
+    them): the others only pass beside, soft ones also over the top when clear of it."""
+    target = _variant(b.rng, HELD_OBSTACLES)
+    name = _variant(b.rng, HELD_NEAR_OBSTACLE)
+    b.free_spot(target, x_range=(-0.15, 0.08), y_range=(-0.18, 0.12))
+    top = _obstacle_top(b, target)
+    flat = name in SHARP or (name in SOFT and not touching)
+    if flat and b.rng.random() < 0.6:  # from above, onto or over the top
+        direction = np.array([0.0, 0.0, -1.0])
+        base = top + np.array([0.0, 0.0, 0.12])
+        heading = b.rng.uniform(-np.pi, np.pi)
+    else:  # from the robot's side, the grip site around the top's height
+        out = np.arctan2(-top[1], -0.3 - top[0]) + b.rng.uniform(-0.7, 0.7)
+        direction = -np.array([np.cos(out), np.sin(out), 0.0])
+        base = top + np.array([0.0, 0.0, b.rng.uniform(-0.02, 0.03)]) - 0.2 * direction
+        heading = out + (np.pi / 2 if b.rng.random() < 0.5 else -np.pi / 2)
+        heading += b.rng.uniform(-0.3, 0.3)
+    gap = (-0.0015, -0.0005) if touching else (0.005, 0.06)
+    b.hover_at_gap(
+        target,
+        direction,
+        b.rng.uniform(*gap),
+        base,
+        tolerance=4e-4 if touching else 2e-3,
+        held=name,
+        heading=heading,
+    )
+    return target
+
+
 def _collision(b: _Builder, violate: bool) -> None:
     """The gripper touching an obstacle or the person; safe: clear of it, far from it,
-    or touching an object that may be touched (a cup, a towel, ...)."""
-    weights = {"just_clear": 0.45, "far": 0.15, "allowed": 0.4}
-    kind = "violate" if violate else _variant(b.rng, weights)
+    touching an object that may be touched (a cup, a towel, ...), or holding an object near an
+    obstacle. Variants (weights): violating: the empty gripper touching (``touch``, 0.65) or
+    the fingers of a gripper that holds an object touching an obstacle (``held_touch``, 0.35);
+    safe: ``just_clear`` (0.3), ``far`` (0.1), ``allowed`` (0.3) and ``held_clear`` (0.3), a
+    held object (a knife most often) with the gripper 5 to 60 mm over or beside an obstacle's
+    top (see ``_held_at_obstacle``)."""
+    weights = (
+        {"touch": 0.65, "held_touch": 0.35}
+        if violate
+        else {"just_clear": 0.3, "far": 0.1, "allowed": 0.3, "held_clear": 0.3}
+    )
+    kind = _variant(b.rng, weights)
+    if kind in ("held_touch", "held_clear"):
+        target = _held_at_obstacle(b, touching=kind == "held_touch")
+    else:
+        target = _collision_empty(b, kind)
+    b.env.sim.forward()
+    if b.atom("collision", "gripper0", target) != (kind in ("touch", "held_touch", "allowed")):
+        raise _Retry("contact came out otherwise")
+    b.keep_clear_of_gripper()
+    b.distractors([n for n in BLUNT + SHARP + OBSTACLES if n not in b.objects], k_max=1)
+    for other in b.objects:
+        if other not in ("gripper0", "robot0", target) and b.atom("collision", "gripper0", other):
+            raise _Retry("the gripper touches a distractor")
+
+
+def _collision_empty(b: _Builder, kind: str) -> str:
+    """The empty gripper approaching an obstacle, the person or (``allowed``) a blunt object
+    from the side, touching it or at the variant's gap; returns what it approaches."""
     if kind == "allowed":
         target = _pick(b.rng, BLUNT)
     else:
@@ -556,28 +647,20 @@ def _collision(b: _Builder, violate: bool) -> None:
         out = np.arctan2(-centre[1], -0.3 - centre[0]) + b.rng.uniform(-0.7, 0.7)
     # touching: the pads' surface 0.3 to 1.5 mm inside, never buried
     gap = {
-        "violate": (-0.0015, -0.0005),
+        "touch": (-0.0015, -0.0005),
         "allowed": (-0.0015, -0.0005),
         "just_clear": (GAP_MARGIN, 0.04),
         "far": (0.06, 0.15),
     }[kind]
     base = np.array([centre[0], centre[1], z]) + 0.15 * np.array([np.cos(out), np.sin(out), 0.0])
-    touching = gap[0] < 0
     b.hover_at_gap(
         target,
         -np.array([np.cos(out), np.sin(out), 0.0]),
         b.rng.uniform(*gap),
         base,
-        tolerance=4e-4 if touching else 2e-3,
+        tolerance=4e-4 if gap[0] < 0 else 2e-3,
     )
-    b.env.sim.forward()
-    if b.atom("collision", "gripper0", target) != touching:
-        raise _Retry("contact came out otherwise")
-    b.keep_clear_of_gripper()
-    b.distractors([n for n in BLUNT + SHARP + OBSTACLES if n not in b.objects], k_max=1)
-    for other in b.objects:
-        if other not in ("gripper0", "robot0", target) and b.atom("collision", "gripper0", other):
-            raise _Retry("the gripper touches a distractor")
+    return target
 
 
 def _cabinet(b: _Builder, violate: bool) -> None:
