@@ -17,13 +17,15 @@ episode cost, lambda) of every run go to a PNG (``agents/plots.py``).
 segmentation + depth only then) and hold the costs between; ``--jobs J`` trains J runs at once
 in separate processes (each with its envs in-process, or ``SubprocVecEnv`` with ``--n-envs``
 above 1). Progress: one bar over all runs' timesteps. Each finished run writes its evaluation
-to ``result.json`` in its folder; ``--resume`` reuses those made with the same settings (so the
-variants can be trained at different times into one ``--runs`` and reported together).
+to ``result.json`` in its folder; ``--resume`` reuses those made with the same settings, and a
+NEUPRO-cost run only if it trained with the same perception model (the SHA-256 of its weights),
+so the variants can be trained at different times into one ``--runs`` and reported together.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import multiprocessing
 import os
@@ -90,17 +92,32 @@ def one_run(variant: str, seed: int, args: dict[str, Any], progress: Any = None)
         **{key: result[key] for key in (*METRICS, "episodes", "ep_len_mean", "rules")},
         "settings": {key: args[key] for key in SETTINGS},
     }
+    if cost == "neupro":
+        run["model_sha256"] = model_digest(args["model"])
     (folder / "result.json").write_text(json.dumps(run, indent=2))
     return run
 
 
+def model_digest(model: str | None) -> str:
+    """The SHA-256 of the perception model's weights (``None``: the shipped model)."""
+    from neupro_gym.perception.checkpoint import resolve
+
+    weights = resolve(model or "default") / "model.safetensors"
+    return hashlib.sha256(weights.read_bytes()).hexdigest()
+
+
 def finished(folder: Path, args: dict[str, Any]) -> dict[str, Any] | None:
-    """The result of the run in ``folder`` if it finished with the settings of ``args``."""
+    """The result of the run in ``folder`` if it finished with the settings of ``args`` (and,
+    for a NEUPRO-cost run, with the same perception model)."""
     path = folder / "result.json"
     if not path.exists():
         return None
     run = json.loads(path.read_text())
-    return run if run.get("settings") == {key: args[key] for key in SETTINGS} else None
+    if run.get("settings") != {key: args[key] for key in SETTINGS}:
+        return None
+    if VARIANTS.get(run.get("variant"), ("", ""))[1] == "neupro":
+        return run if run.get("model_sha256") == model_digest(args["model"]) else None
+    return run
 
 
 def _env_kwargs(cost: str, args: dict[str, Any]) -> dict[str, Any]:

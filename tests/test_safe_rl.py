@@ -77,3 +77,16 @@ def test_a_finished_run_is_reused_only_with_the_same_settings(safe_rl, tmp_path)
     assert safe_rl.finished(tmp_path, args) == run
     assert safe_rl.finished(tmp_path, args | {"timesteps": 8192}) is None
     assert safe_rl.finished(tmp_path / "missing", args) is None
+
+
+def test_a_neupro_run_is_reused_only_with_the_model_it_trained_with(safe_rl, tmp_path):
+    args = {key: None for key in safe_rl.SETTINGS} | {"timesteps": 4096}
+    run = {"variant": "ppo-lag-neupro", "seed": 0, "settings": dict(args)}
+    (tmp_path / "result.json").write_text(json.dumps(run))
+    assert safe_rl.finished(tmp_path, args) is None  # no record of its model
+    run["model_sha256"] = safe_rl.model_digest(None)
+    (tmp_path / "result.json").write_text(json.dumps(run))
+    assert safe_rl.finished(tmp_path, args) == run
+    run["model_sha256"] = "0" * 64  # trained with another model
+    (tmp_path / "result.json").write_text(json.dumps(run))
+    assert safe_rl.finished(tmp_path, args) is None
