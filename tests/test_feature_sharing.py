@@ -8,14 +8,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from neupro_gym.perception.detector import SegmentationDetector, label_boxes
-from neupro_gym.perception.features import (
-    FeatureSpec,
-    _quantile_10,
-    all_pairs,
-    geometry,
-    pair_features,
-)
+from neupro_gym.perception.features import FeatureSpec, all_pairs, geometry, pair_features
 from neupro_gym.perception.frames import CameraView
+from neupro_gym.perception.kernels import _quantile_10
 from neupro_gym.perception.pipeline import Frame
 
 
@@ -78,4 +73,5 @@ def test_label_boxes_bound_each_labels_pixels(labels):
     )
 )
 def test_the_tenth_percentile_is_numpys(values):
-    np.testing.assert_array_equal(_quantile_10(values.copy()), np.quantile(values, 0.1, axis=1))
+    ours = [_quantile_10(np.sort(row)) for row in values]
+    np.testing.assert_array_equal(ours, np.quantile(values, 0.1, axis=1))
