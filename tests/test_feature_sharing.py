@@ -73,5 +73,5 @@ def test_label_boxes_bound_each_labels_pixels(labels):
     )
 )
 def test_the_tenth_percentile_is_numpys(values):
-    ours = [_quantile_10(np.sort(row)) for row in values]
+    ours = [_quantile_10(np.sort(row), len(row)) for row in values]
     np.testing.assert_array_equal(ours, np.quantile(values, 0.1, axis=1))

@@ -24,6 +24,7 @@ names a class, so a head trained on cups works on mugs.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
@@ -71,7 +72,6 @@ FINE = 512  # fine samples per object, of which ...
 NEAR = 64  # ... this many near the other object measure a pair's surface gap
 _SHUFFLE = np.random.default_rng(0).permutation(FINE)
 REFINE_COS = 0.8  # a pair whose coarse pointing cosine passes this is measured on every point
-_CORNERS = np.array(list(np.ndindex(2, 2, 2)), bool)  # a box's corners: low or high per axis
 _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # a symmetric 3 x 3 matrix's entries
 _SYMMETRIC = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])  # where each of its 9 entries is in _UPPER
 END = 0.25  # the share of an object's length at either end of its axis that describes the end
@@ -166,24 +166,6 @@ class Geometry:
         return len(self.centroid)
 
 
-def _project_boxes(low, high, view, shape) -> np.ndarray:
-    """(n, 4) pixel rectangles of the objects' world boxes seen by one camera, clipped."""
-    n = len(low)
-    corners = np.where(_CORNERS, high[:, None], low[:, None])  # (n, 8, 3)
-    e = np.asarray(view.extrinsics, dtype=np.float64)
-    k = np.asarray(view.intrinsics, dtype=np.float64)
-    cam = (corners - e[:3, 3]) @ e[:3, :3]
-    z = np.maximum(cam[..., 2], 1e-3)
-    u = k[0, 0] * cam[..., 0] / z + k[0, 2]
-    v = k[1, 1] * cam[..., 1] / z + k[1, 2]
-    height, width = shape
-    rect = np.stack([u.min(1), v.min(1), u.max(1), v.max(1)], 1)
-    rect = np.floor(rect + np.array([0, 0, 1, 1])).astype(np.int64)
-    rect[:, [0, 2]] = rect[:, [0, 2]].clip(0, width)
-    rect[:, [1, 3]] = rect[:, [1, 3]].clip(0, height)
-    return rect.reshape(n, 4)
-
-
 def _camera_arrays(detection: Detection, views: Mapping, spec: FeatureSpec):
     """Per camera of ``spec``: the mask, the depth and the float64 intrinsics and extrinsics,
     checked."""
@@ -245,17 +227,16 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
     axis = axis * np.where(axis[np.arange(n), np.abs(axis).argmax(1)] < 0, -1.0, 1.0)[:, None]
     samples = _spread(sp, starts, ends, spec.points)
     fine = _spread(sp, starts, ends, FINE)
-    samples[~seen], fine[~seen] = 0.0, 0.0
     reach, end_shape = np.empty((n, 2)), np.empty((n, 2, 2))
     kernels.ends(fine, centroid, eigvec, np.ascontiguousarray(axis), END, reach, end_shape)
-    rects = np.stack(
-        [_project_boxes(low, high, views[cam], mask.shape) for cam, mask, *_ in cameras], 1
-    ).reshape(n, C, 4)
+    rects = np.empty((n, C, 4), np.int64)
+    for c, (_, mask, _, k, e) in enumerate(cameras):
+        kernels.project_boxes(low, high, k, e, *mask.shape, c, rects)
     area = np.maximum((rects[..., 2] - rects[..., 0]) * (rects[..., 3] - rects[..., 1]), 1)
     # per object and camera, how many pixels of each label its projected box holds
     rect_counts = np.zeros((n, C, n + 1))
     for c, (_, mask, *_) in enumerate(cameras):
-        kernels.rect_counts(mask, np.ascontiguousarray(rects[:, c]), c, rect_counts)
+        kernels.rect_counts(mask, rects, c, rect_counts)
     unary = np.concatenate(
         [
             centroid,
@@ -352,14 +333,16 @@ def _pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
 
 
 def _spread(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, k: int) -> np.ndarray:
-    """(n, k, 3): ``k`` points of each object's segment, evenly spread (repeated when fewer)."""
-    n = len(starts)
-    if not len(points):
-        return np.zeros((n, k, 3))
-    picks = starts[:, None] + np.floor(
-        np.linspace(0, 1, k)[None] * np.maximum(ends - starts - 1, 0)[:, None]
-    ).astype(np.int64)
-    return points[np.minimum(picks, len(points) - 1)]
+    """(n, k, 3): ``k`` points of each object's segment, evenly spread (repeated when fewer;
+    zero for an object without points)."""
+    out = np.empty((len(starts), k, 3))
+    kernels.spread(points, starts, ends, _grid(k), out)
+    return out
+
+
+@functools.cache
+def _grid(k: int) -> np.ndarray:
+    return np.linspace(0, 1, k)
 
 
 def all_pairs(n: int) -> np.ndarray:

@@ -70,47 +70,118 @@ def back_project(mask, depth, k, e, camera, cursor, points, sums, second, depth_
     ``cursor`` (advanced), with each object's sums of coordinates (``sums`` (n, 3)), of their
     products (``second`` (n, 6), upper triangle row by row) and of depth (``depth_sum[:,
     camera]``), and its box (``low``, ``high``). False if some masked depth is not finite and
-    positive."""
+    positive. A run of one object's pixels sums in registers, in the same order."""
     fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
     ok = True
+    i = -1
+    s0 = s1 = s2 = q0 = q1 = q2 = q3 = q4 = q5 = zs = 0.0
+    l0 = l1 = l2 = h0 = h1 = h2 = 0.0
+    at = 0
     for r in range(mask.shape[0]):
         for c in range(mask.shape[1]):
             label = mask[r, c]
             if label <= 0:
                 continue
-            i = label - 1
+            if label - 1 != i:
+                if i >= 0:  # the run of object i ends: store its sums
+                    sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
+                    second[i, 0], second[i, 1], second[i, 2] = q0, q1, q2
+                    second[i, 3], second[i, 4], second[i, 5] = q3, q4, q5
+                    low[i, 0], low[i, 1], low[i, 2] = l0, l1, l2
+                    high[i, 0], high[i, 1], high[i, 2] = h0, h1, h2
+                    depth_sum[i, camera], cursor[i] = zs, at
+                i = label - 1
+                s0, s1, s2 = sums[i, 0], sums[i, 1], sums[i, 2]
+                q0, q1, q2 = second[i, 0], second[i, 1], second[i, 2]
+                q3, q4, q5 = second[i, 3], second[i, 4], second[i, 5]
+                l0, l1, l2 = low[i, 0], low[i, 1], low[i, 2]
+                h0, h1, h2 = high[i, 0], high[i, 1], high[i, 2]
+                zs, at = depth_sum[i, camera], cursor[i]
             z = np.float64(depth[r, c])
             if not (np.isfinite(z) and z > 0):
                 ok = False
-            q0 = (c + 0.5 - cx) * z / fx
-            q1 = (r + 0.5 - cy) * z / fy
-            at = cursor[i]
-            cursor[i] += 1
-            for a in range(3):
-                p = _gemm3(q0, q1, z, e[a, 0], e[a, 1], e[a, 2]) + e[a, 3]
-                points[at, a] = p
-                sums[i, a] += p
-                low[i, a] = min(low[i, a], p)
-                high[i, a] = max(high[i, a], p)
-            p0, p1, p2 = points[at, 0], points[at, 1], points[at, 2]
-            second[i, 0] += p0 * p0
-            second[i, 1] += p0 * p1
-            second[i, 2] += p0 * p2
-            second[i, 3] += p1 * p1
-            second[i, 4] += p1 * p2
-            second[i, 5] += p2 * p2
-            depth_sum[i, camera] += z
+            u = (c + 0.5 - cx) * z / fx
+            v = (r + 0.5 - cy) * z / fy
+            p0 = _gemm3(u, v, z, e[0, 0], e[0, 1], e[0, 2]) + e[0, 3]
+            p1 = _gemm3(u, v, z, e[1, 0], e[1, 1], e[1, 2]) + e[1, 3]
+            p2 = _gemm3(u, v, z, e[2, 0], e[2, 1], e[2, 2]) + e[2, 3]
+            points[at, 0], points[at, 1], points[at, 2] = p0, p1, p2
+            at += 1
+            s0, s1, s2 = s0 + p0, s1 + p1, s2 + p2
+            q0, q1, q2 = q0 + p0 * p0, q1 + p0 * p1, q2 + p0 * p2
+            q3, q4, q5 = q3 + p1 * p1, q4 + p1 * p2, q5 + p2 * p2
+            l0, l1, l2 = min(l0, p0), min(l1, p1), min(l2, p2)
+            h0, h1, h2 = max(h0, p0), max(h1, p1), max(h2, p2)
+            zs += z
+    if i >= 0:
+        sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
+        second[i, 0], second[i, 1], second[i, 2] = q0, q1, q2
+        second[i, 3], second[i, 4], second[i, 5] = q3, q4, q5
+        low[i, 0], low[i, 1], low[i, 2] = l0, l1, l2
+        high[i, 0], high[i, 1], high[i, 2] = h0, h1, h2
+        depth_sum[i, camera], cursor[i] = zs, at
     return ok
 
 
 @njit(cache=CACHE)
+def spread(points, starts, ends, grid, out):
+    """``out[i]``: ``len(grid)`` points of object ``i``'s segment of ``points``, at the
+    fractions ``grid`` of it (``np.linspace(0, 1, k)``; repeated when fewer), zero for an
+    object without points."""
+    last = points.shape[0] - 1
+    for i in range(starts.shape[0]):
+        if ends[i] <= starts[i]:
+            out[i] = 0.0
+            continue
+        length = np.float64(max(ends[i] - starts[i] - 1, 0))
+        for j in range(grid.shape[0]):
+            pick = min(starts[i] + np.int64(np.floor(grid[j] * length)), last)
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = (
+                points[pick, 0],
+                points[pick, 1],
+                points[pick, 2],
+            )
+
+
+@njit(cache=CACHE)
+def project_boxes(low, high, k, e, height, width, camera, rects):
+    """``rects[i, camera]``: the pixel rectangle (x0, y0, x1, y1, clipped to the image) of the
+    projection of object ``i``'s world box ``low``..``high`` by one camera."""
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+    for i in range(low.shape[0]):
+        u_min = v_min = np.inf
+        u_max = v_max = -np.inf
+        for corner in range(8):
+            d0 = (high[i, 0] if corner & 4 else low[i, 0]) - e[0, 3]
+            d1 = (high[i, 1] if corner & 2 else low[i, 1]) - e[1, 3]
+            d2 = (high[i, 2] if corner & 1 else low[i, 2]) - e[2, 3]
+            c0 = _gemm3(d0, d1, d2, e[0, 0], e[1, 0], e[2, 0])
+            c1 = _gemm3(d0, d1, d2, e[0, 1], e[1, 1], e[2, 1])
+            z = max(_gemm3(d0, d1, d2, e[0, 2], e[1, 2], e[2, 2]), 1e-3)
+            u = fx * c0 / z + cx
+            v = fy * c1 / z + cy
+            u_min, u_max = min(u_min, u), max(u_max, u)
+            v_min, v_max = min(v_min, v), max(v_max, v)
+        rects[i, camera, 0] = min(max(np.int64(np.floor(u_min)), 0), width)
+        rects[i, camera, 1] = min(max(np.int64(np.floor(v_min)), 0), height)
+        rects[i, camera, 2] = min(max(np.int64(np.floor(u_max + 1)), 0), width)
+        rects[i, camera, 3] = min(max(np.int64(np.floor(v_max + 1)), 0), height)
+
+
+@njit(cache=CACHE)
 def rect_counts(mask, rects, camera, out):
-    """``out[i, camera, k]``: pixels of label ``k`` in object ``i``'s rectangle ``rects[i]``
-    (x0, y0, x1, y1, already clipped to the image)."""
+    """``out[i, camera, k]``: pixels of label ``k`` in object ``i``'s rectangle ``rects[i,
+    camera]`` (x0, y0, x1, y1, clipped to the image)."""
     top = out.shape[2]
     for i in range(rects.shape[0]):
-        for r in range(rects[i, 1], rects[i, 3]):
-            for c in range(rects[i, 0], rects[i, 2]):
+        x0, y0, x1, y1 = (
+            rects[i, camera, 0],
+            rects[i, camera, 1],
+            rects[i, camera, 2],
+            rects[i, camera, 3],
+        )
+        for r in range(y0, y1):
+            for c in range(x0, x1):
                 k = mask[r, c]
                 if k < top:
                     out[i, camera, k] += 1
@@ -160,36 +231,49 @@ def ends(fine, centroid, eigvec, axis, share, reach, shape):
 
 
 @njit(cache=CACHE)
-def _quantile_10(sorted_values):
-    """The 10th percentile of sorted values (``np.quantile``'s linear method, as it computes)."""
-    count = sorted_values.shape[0]
+def _least(values, count, width, out):
+    """The ``width`` smallest of the first ``count`` of ``values`` into ``out``, ascending (all
+    of them when fewer)."""
+    filled = 0
+    for j in range(count):
+        v = values[j]
+        if filled == width and not v < out[width - 1]:
+            continue
+        at = filled if filled < width else width - 1
+        while at > 0 and out[at - 1] > v:
+            out[at] = out[at - 1]
+            at -= 1
+        out[at] = v
+        filled = min(filled + 1, width)
+
+
+@njit(cache=CACHE)
+def _quantile_10(least, count):
+    """The 10th percentile of ``count`` values (``np.quantile``'s linear method, as it computes)
+    from the smallest of them, ascending (at least ``count // 10 + 2``, or all)."""
     virtual = (count - 1) * 0.1
     below = int(np.floor(virtual))
     above = min(below + 1, count - 1)
     t = virtual - below
-    low, high = sorted_values[below], sorted_values[above]
+    low, high = least[below], least[above]
     if t >= 0.5:
         return high - (high - low) * (1 - t)
     return low + (high - low) * t
 
 
 @njit(cache=CACHE)
-def _near_picks(fine, shuffle, centre, half, margin, near, picks):
-    """Flag the ``fine`` points (in ``shuffle`` order) inside the box ``centre +- (half +
-    margin)`` in ``near`` and write the first ``len(picks)`` flagged ones' indices to
-    ``picks``; return how many are flagged and how many were picked."""
+def _near_picks(fine, centre, half, margin, picks):
+    """Count the ``fine`` points (coordinates first, (3, m)) inside the box ``centre +- (half
+    + margin)`` and copy the first ``picks.shape[1]`` of them to ``picks``; return how many lie
+    inside and how many were picked."""
+    h0, h1, h2 = half[0] + margin, half[1] + margin, half[2] + margin
     flagged, picked = 0, 0
-    for j in range(shuffle.shape[0]):
-        s = shuffle[j]
-        inside = True
-        for a in range(3):
-            if not abs(fine[s, a] - centre[a]) <= half[a] + margin:
-                inside = False
-        near[j] = inside
-        if inside:
+    for j in range(fine.shape[1]):
+        p0, p1, p2 = fine[0, j], fine[1, j], fine[2, j]
+        if abs(p0 - centre[0]) <= h0 and abs(p1 - centre[1]) <= h1 and abs(p2 - centre[2]) <= h2:
             flagged += 1
-            if picked < picks.shape[0]:
-                picks[picked] = s
+            if picked < picks.shape[1]:
+                picks[0, picked], picks[1, picked], picks[2, picked] = p0, p1, p2
                 picked += 1
     return flagged, picked
 
@@ -200,48 +284,57 @@ def _squared_norm(x0, x1, x2):
 
 
 @njit(cache=CACHE)
-def _operands(points, x, y):
-    """The two operands of :func:`_nearest_both` for ``points`` (m, 3): coordinates first,
-    with the squared norms (``x`` (4, m)), and the same doubled and negated (``y`` (4, m))."""
-    for j in range(points.shape[0]):
-        p0, p1, p2 = points[j, 0], points[j, 1], points[j, 2]
+def _operands(points, count, x, y):
+    """The two operands of :func:`_nearest_both` for the first ``count`` of ``points``
+    (coordinates first, (3, m)): the coordinates with the squared norms (``x`` (4, m)), and
+    the same doubled and negated (``y`` (4, m))."""
+    for j in range(count):
+        p0, p1, p2 = points[0, j], points[1, j], points[2, j]
         x[0, j], x[1, j], x[2, j] = p0, p1, p2
         x[3, j] = y[3, j] = _squared_norm(p0, p1, p2)
         y[0, j], y[1, j], y[2, j] = -2 * p0, -2 * p1, -2 * p2
 
 
+@njit(cache=CACHE, fastmath={"nnan", "nsz"})
+def _smallest(values, count):
+    """The smallest of the first ``count`` values (none is NaN; the order does not matter)."""
+    best = np.inf
+    for j in range(count):
+        best = min(best, values[j])
+    return best
+
+
 @njit(cache=CACHE)
-def _nearest_both(x, y, count_x, count_y, rows, cols):
+def _nearest_both(x, y, count_x, count_y, rows, cols, scratch):
     """Squared distance from each of the first ``count_x`` points of ``x`` to the nearest of
     the first ``count_y`` of ``y`` into ``rows``, and from each of those of ``y`` to the nearest
     of ``x`` into ``cols`` (operands from :func:`_operands`; numpy's ``|x|^2 + |y|^2 - 2 x.y``
-    with the BLAS product); clip at 0 and take the root after."""
+    with the BLAS product); clip at 0 and take the root after. One loop per step, so that each
+    runs on vectors."""
     cols[:count_y] = np.inf
     for i in range(count_x):
         x0, x1, x2, xx = x[0, i], x[1, i], x[2, i], x[3, i]
-        best = np.inf
         for j in range(count_y):
-            d = (xx + y[3, j]) + _gemm3(x0, x1, x2, y[0, j], y[1, j], y[2, j])
-            best = min(best, d)
-            cols[j] = min(cols[j], d)
-        rows[i] = best
+            scratch[j] = (xx + y[3, j]) + _gemm3(x0, x1, x2, y[0, j], y[1, j], y[2, j])
+        for j in range(count_y):
+            cols[j] = min(cols[j], scratch[j])
+        rows[i] = _smallest(scratch, count_y)
 
 
 @njit(cache=CACHE)
-def _fine_side(d, valid, coarse_min, coarse_q10, share, contact_distance):
+def _fine_side(d, valid, coarse_min, coarse_q10, share, contact_distance, least):
     """A pair's surface gap, 10th percentile and contact share from ``a``'s side: ``d`` the
     exact squared distances of its ``valid`` points near ``b``, on top of the coarse ones."""
     if valid == 0:
         return coarse_min, coarse_q10, 0.0
-    dist = np.sqrt(np.maximum(d[:valid], 0.0))
-    ranked = np.sort(dist)
-    at = max(int(np.floor(0.1 * (valid - 1))), 0)
     touching = 0
-    for v in dist:
-        if v < contact_distance:
-            touching += 1
+    for j in range(valid):
+        d[j] = np.sqrt(max(d[j], 0.0))
+        touching += d[j] < contact_distance
+    at = max(int(np.floor(0.1 * (valid - 1))), 0)
+    _least(d, valid, at + 1, least)
     contact = touching / max(valid, 1) * share
-    return min(coarse_min, ranked[0]), min(coarse_q10, ranked[at]), contact
+    return min(coarse_min, least[0]), min(coarse_q10, least[at]), contact
 
 
 @njit(cache=CACHE)
@@ -252,34 +345,48 @@ def surface_gaps(u, v, samples, fine, shuffle, centre, half, near_count, contact
     object's ``fine`` points (in ``shuffle`` order) that lie near the other's box are
     compared exactly."""
     n, k, total = samples.shape[0], samples.shape[1], shuffle.shape[0]
-    rows, cols = np.empty(max(k, near_count)), np.empty(max(k, near_count))
-    near = np.empty(total, np.bool_)
-    picks_u, picks_v = np.empty(near_count, np.int64), np.empty(near_count, np.int64)
+    width = max(k, near_count)
+    rows, cols, scratch = np.empty(width), np.empty(width), np.empty(width)
+    least = np.empty(width)
     coarse_x, coarse_y = np.empty((n, 4, k)), np.empty((n, 4, k))
+    shuffled = np.empty((n, 3, total))
     for i in range(n):
-        _operands(samples[i], coarse_x[i], coarse_y[i])
+        _operands(samples[i].T, k, coarse_x[i], coarse_y[i])
+        for j in range(total):
+            for s in range(3):
+                shuffled[i, s, j] = fine[i, shuffle[j], s]
+    picks_u, picks_v = np.empty((3, near_count)), np.empty((3, near_count))
     fine_x, fine_y = np.empty((4, near_count)), np.empty((4, near_count))
-    scratch = np.empty((4, near_count))
+    unused = np.empty((4, near_count))
+    keep = min(int(np.floor((k - 1) * 0.1)) + 2, k)  # the smallest coarse distances q10 reads
     for p in range(u.shape[0]):
         a, b = u[p], v[p]
-        _nearest_both(coarse_x[a], coarse_y[b], k, k, rows, cols)
-        coarse_u = np.sort(np.sqrt(np.maximum(rows[:k], 0.0)))
-        coarse_v = np.sort(np.sqrt(np.maximum(cols[:k], 0.0)))
-        margin = coarse_u[0] + 0.01
-        flagged_u, m_u = _near_picks(fine[a], shuffle, centre[b], half[b], margin, near, picks_u)
-        flagged_v, m_v = _near_picks(fine[b], shuffle, centre[a], half[a], margin, near, picks_v)
+        _nearest_both(coarse_x[a], coarse_y[b], k, k, rows, cols, scratch)
+        for side in range(2):
+            d = rows if side == 0 else cols
+            for j in range(k):
+                d[j] = np.sqrt(max(d[j], 0.0))
+            _least(d, k, keep, least)
+            out[p, side, 0], out[p, side, 1] = least[0], _quantile_10(least, k)
+        margin = out[p, 0, 0] + 0.01
+        flagged_u, m_u = _near_picks(shuffled[a], centre[b], half[b], margin, picks_u)
+        flagged_v, m_v = _near_picks(shuffled[b], centre[a], half[a], margin, picks_v)
         if m_u and m_v:
-            _operands(fine[a][picks_u[:m_u]], fine_x, scratch)
-            _operands(fine[b][picks_v[:m_v]], scratch, fine_y)
-            _nearest_both(fine_x, fine_y, m_u, m_v, rows, cols)
+            _operands(picks_u, m_u, fine_x, unused)
+            _operands(picks_v, m_v, unused, fine_y)
+            _nearest_both(fine_x, fine_y, m_u, m_v, rows, cols, scratch)
         else:
             m_u = m_v = 0
-        out[p, 0] = _fine_side(
-            rows, m_u, coarse_u[0], _quantile_10(coarse_u), flagged_u / total, contact_distance
-        )
-        out[p, 1] = _fine_side(
-            cols, m_v, coarse_v[0], _quantile_10(coarse_v), flagged_v / total, contact_distance
-        )
+        for side in range(2):
+            out[p, side] = _fine_side(
+                rows if side == 0 else cols,
+                m_u if side == 0 else m_v,
+                out[p, side, 0],
+                out[p, side, 1],
+                (flagged_u if side == 0 else flagged_v) / total,
+                contact_distance,
+                least,
+            )
 
 
 @njit(cache=CACHE)
