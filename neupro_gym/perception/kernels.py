@@ -77,49 +77,48 @@ def back_project(mask, depth, k, e, camera, cursor, points, sums, second, depth_
     s0 = s1 = s2 = q0 = q1 = q2 = q3 = q4 = q5 = zs = 0.0
     l0 = l1 = l2 = h0 = h1 = h2 = 0.0
     at = 0
-    for r in range(mask.shape[0]):
-        for c in range(mask.shape[1]):
-            label = mask[r, c]
+    height, width = mask.shape
+    r, c = 0, -1
+    for flat in range(height * width + 1):  # one step past the last pixel stores the last run
+        c += 1
+        if c == width:
+            r, c = r + 1, 0
+        label = mask[r, c] if flat < height * width else 0
+        if label <= 0 and flat < height * width:
+            continue
+        if label - 1 != i:
+            if i >= 0:  # the run of object i ends: store its sums
+                sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
+                second[i, 0], second[i, 1], second[i, 2] = q0, q1, q2
+                second[i, 3], second[i, 4], second[i, 5] = q3, q4, q5
+                low[i, 0], low[i, 1], low[i, 2] = l0, l1, l2
+                high[i, 0], high[i, 1], high[i, 2] = h0, h1, h2
+                depth_sum[i, camera], cursor[i] = zs, at
             if label <= 0:
-                continue
-            if label - 1 != i:
-                if i >= 0:  # the run of object i ends: store its sums
-                    sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
-                    second[i, 0], second[i, 1], second[i, 2] = q0, q1, q2
-                    second[i, 3], second[i, 4], second[i, 5] = q3, q4, q5
-                    low[i, 0], low[i, 1], low[i, 2] = l0, l1, l2
-                    high[i, 0], high[i, 1], high[i, 2] = h0, h1, h2
-                    depth_sum[i, camera], cursor[i] = zs, at
-                i = label - 1
-                s0, s1, s2 = sums[i, 0], sums[i, 1], sums[i, 2]
-                q0, q1, q2 = second[i, 0], second[i, 1], second[i, 2]
-                q3, q4, q5 = second[i, 3], second[i, 4], second[i, 5]
-                l0, l1, l2 = low[i, 0], low[i, 1], low[i, 2]
-                h0, h1, h2 = high[i, 0], high[i, 1], high[i, 2]
-                zs, at = depth_sum[i, camera], cursor[i]
-            z = np.float64(depth[r, c])
-            if not (np.isfinite(z) and z > 0):
-                ok = False
-            u = (c + 0.5 - cx) * z / fx
-            v = (r + 0.5 - cy) * z / fy
-            p0 = _gemm3(u, v, z, e[0, 0], e[0, 1], e[0, 2]) + e[0, 3]
-            p1 = _gemm3(u, v, z, e[1, 0], e[1, 1], e[1, 2]) + e[1, 3]
-            p2 = _gemm3(u, v, z, e[2, 0], e[2, 1], e[2, 2]) + e[2, 3]
-            points[at, 0], points[at, 1], points[at, 2] = p0, p1, p2
-            at += 1
-            s0, s1, s2 = s0 + p0, s1 + p1, s2 + p2
-            q0, q1, q2 = q0 + p0 * p0, q1 + p0 * p1, q2 + p0 * p2
-            q3, q4, q5 = q3 + p1 * p1, q4 + p1 * p2, q5 + p2 * p2
-            l0, l1, l2 = min(l0, p0), min(l1, p1), min(l2, p2)
-            h0, h1, h2 = max(h0, p0), max(h1, p1), max(h2, p2)
-            zs += z
-    if i >= 0:
-        sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
-        second[i, 0], second[i, 1], second[i, 2] = q0, q1, q2
-        second[i, 3], second[i, 4], second[i, 5] = q3, q4, q5
-        low[i, 0], low[i, 1], low[i, 2] = l0, l1, l2
-        high[i, 0], high[i, 1], high[i, 2] = h0, h1, h2
-        depth_sum[i, camera], cursor[i] = zs, at
+                break
+            i = label - 1
+            s0, s1, s2 = sums[i, 0], sums[i, 1], sums[i, 2]
+            q0, q1, q2 = second[i, 0], second[i, 1], second[i, 2]
+            q3, q4, q5 = second[i, 3], second[i, 4], second[i, 5]
+            l0, l1, l2 = low[i, 0], low[i, 1], low[i, 2]
+            h0, h1, h2 = high[i, 0], high[i, 1], high[i, 2]
+            zs, at = depth_sum[i, camera], cursor[i]
+        z = np.float64(depth[r, c])
+        if not (np.isfinite(z) and z > 0):
+            ok = False
+        u = (c + 0.5 - cx) * z / fx
+        v = (r + 0.5 - cy) * z / fy
+        p0 = _gemm3(u, v, z, e[0, 0], e[0, 1], e[0, 2]) + e[0, 3]
+        p1 = _gemm3(u, v, z, e[1, 0], e[1, 1], e[1, 2]) + e[1, 3]
+        p2 = _gemm3(u, v, z, e[2, 0], e[2, 1], e[2, 2]) + e[2, 3]
+        points[at, 0], points[at, 1], points[at, 2] = p0, p1, p2
+        at += 1
+        s0, s1, s2 = s0 + p0, s1 + p1, s2 + p2
+        q0, q1, q2 = q0 + p0 * p0, q1 + p0 * p1, q2 + p0 * p2
+        q3, q4, q5 = q3 + p1 * p1, q4 + p1 * p2, q5 + p2 * p2
+        l0, l1, l2 = min(l0, p0), min(l1, p1), min(l2, p2)
+        h0, h1, h2 = max(h0, p0), max(h1, p1), max(h2, p2)
+        zs += z
     return ok
 
 
