@@ -6,7 +6,8 @@ one frame and for a batch of 8, on scenes of the scene env with up to ``--object
 (a sampled scene filled up with library objects on the table), and split into its stages.
 Training throughput is the frames per second of ``train_model`` epochs on ``--data`` (cached
 features, as training runs). Medians of ``--repeats`` calls after a warm-up; wall clock and this
-process's CPU time (the figure to trust on a shared machine).
+process's CPU time (the figure to trust on a shared machine), with the machine's load averages
+(1, 5, 15 min) before and after the run.
 
     python benchmarks/perception_speed.py [--model default] [--data DIR] [--json out.json]
 """
@@ -112,6 +113,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=50)
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
+    load_before = os.getloadavg()  # other jobs on the machine, before this one adds to it
     torch.set_num_threads(1)
     try:
         model = NeuproModel.load(args.model)
@@ -132,6 +134,7 @@ def main() -> None:
             k: {t: v / 8 for t, v in d.items()}
             for k, d in stages(model, frames, args.repeats).items()
         },
+        "load_average": {"before": load_before, "after": os.getloadavg()},
         "view_spec": {
             "cameras": list(model.view_spec.cameras),
             "size": model.view_spec.size,
@@ -148,7 +151,9 @@ def main() -> None:
     print(
         f"NEUPRO perception, views -> rule values + explanations ({max(sizes)} objects, "
         f"cameras {', '.join(model.view_spec.cameras)} at {model.view_spec.size} px, "
-        f"rendering excluded; median of {args.repeats})"
+        f"rendering excluded; median of {args.repeats}; load average "
+        f"{results['load_average']['before'][0]:.2f} before, "
+        f"{results['load_average']['after'][0]:.2f} after)"
     )
     print("| measure | CPU ms | wall ms | target |")
     print("|---|---|---|---|")

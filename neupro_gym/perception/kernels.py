@@ -55,12 +55,16 @@ def label_counts(mask, counts):
     top = 0
     n = counts.shape[0]
     for r in range(mask.shape[0]):
-        for c in range(mask.shape[1]):
-            k = mask[r, c]
-            if k > top:
-                top = k
-            if 0 < k <= n:
-                counts[k - 1] += 1
+        run, label = 0, mask[r, 0] if mask.shape[1] else 0
+        for c in range(mask.shape[1] + 1):  # runs of one label count in a register
+            k = mask[r, c] if c < mask.shape[1] else -1
+            if k == label:
+                run += 1
+                continue
+            if 0 < label <= n:
+                counts[label - 1] += run
+            top = max(top, label)
+            run, label = 1, k
     return top
 
 
@@ -173,17 +177,17 @@ def rect_counts(mask, rects, camera, out):
     camera]`` (x0, y0, x1, y1, clipped to the image)."""
     top = out.shape[2]
     for i in range(rects.shape[0]):
-        x0, y0, x1, y1 = (
-            rects[i, camera, 0],
-            rects[i, camera, 1],
-            rects[i, camera, 2],
-            rects[i, camera, 3],
-        )
+        x0, y0, x1, y1 = rects[i, camera]
         for r in range(y0, y1):
-            for c in range(x0, x1):
-                k = mask[r, c]
-                if k < top:
-                    out[i, camera, k] += 1
+            run, label = 0, mask[r, x0] if x1 > x0 else 0
+            for c in range(x0, x1 + 1):  # runs of one label count in a register
+                k = mask[r, c] if c < x1 else -1
+                if k == label:
+                    run += 1
+                    continue
+                if 0 <= label < top:
+                    out[i, camera, label] += run
+                run, label = 1, k
 
 
 @njit(cache=CACHE)
@@ -266,14 +270,22 @@ def _near_picks(fine, centre, half, margin, picks):
     + margin)`` and copy the first ``picks.shape[1]`` of them to ``picks``; return how many lie
     inside and how many were picked."""
     h0, h1, h2 = half[0] + margin, half[1] + margin, half[2] + margin
-    flagged, picked = 0, 0
+    c0, c1, c2 = centre[0], centre[1], centre[2]
+    flagged = 0
+    for j in range(fine.shape[1]):  # a count on vectors, then the picks up to the first few
+        flagged += (
+            (abs(fine[0, j] - c0) <= h0)
+            & (abs(fine[1, j] - c1) <= h1)
+            & (abs(fine[2, j] - c2) <= h2)
+        )
+    picked = 0
     for j in range(fine.shape[1]):
+        if picked == picks.shape[1]:
+            break
         p0, p1, p2 = fine[0, j], fine[1, j], fine[2, j]
-        if abs(p0 - centre[0]) <= h0 and abs(p1 - centre[1]) <= h1 and abs(p2 - centre[2]) <= h2:
-            flagged += 1
-            if picked < picks.shape[1]:
-                picks[0, picked], picks[1, picked], picks[2, picked] = p0, p1, p2
-                picked += 1
+        if abs(p0 - c0) <= h0 and abs(p1 - c1) <= h1 and abs(p2 - c2) <= h2:
+            picks[0, picked], picks[1, picked], picks[2, picked] = p0, p1, p2
+            picked += 1
     return flagged, picked
 
 
@@ -389,19 +401,28 @@ def surface_gaps(u, v, samples, fine, shuffle, centre, half, near_count, contact
 
 
 @njit(cache=CACHE)
-def _cone(samples, tip, axis):
+def _cone(samples, tip, axis, cos, miss):
     """The largest cosine to ``axis`` of the directions from ``tip`` to ``samples`` and, of the
-    samples ahead of the tip, the smallest squared distance from the axis line (1 if none)."""
-    best_cos, best_miss = -np.inf, np.inf
+    samples ahead of the tip, the smallest squared distance from the axis line (1 if none);
+    ``cos`` and ``miss`` are scratch."""
     for j in range(samples.shape[0]):
         v0 = samples[j, 0] - tip[0]
         v1 = samples[j, 1] - tip[1]
         v2 = samples[j, 2] - tip[2]
         along = v0 * axis[0] + v1 * axis[1] + v2 * axis[2]
         length = max(np.sqrt(v0 * v0 + v1 * v1 + v2 * v2), 1e-6)
-        best_cos = max(best_cos, along / length)
-        best_miss = min(best_miss, max(length**2 - along**2, 0.0) if along > 0 else 1.0)
-    return best_cos, best_miss
+        cos[j] = along / length
+        miss[j] = max(length**2 - along**2, 0.0) if along > 0 else 1.0
+    return _largest(cos, samples.shape[0]), _smallest(miss, samples.shape[0])
+
+
+@njit(cache=CACHE, fastmath={"nnan", "nsz"})
+def _largest(values, count):
+    """The largest of the first ``count`` values (none is NaN; the order does not matter)."""
+    best = -np.inf
+    for j in range(count):
+        best = max(best, values[j])
+    return best
 
 
 @njit(cache=CACHE)
@@ -434,6 +455,7 @@ def pointing(a, b, centroid, axis, reach, ends, samples, points, segments, refin
     the end's width and thickness (``ends``). b's coarse ``samples`` first; a pair whose cosine
     passes ``refine_cos`` is measured on every point of b."""
     count, n = a.shape[0], centroid.shape[0]
+    cos, miss = np.empty(samples.shape[1]), np.empty(samples.shape[1])
     turned = np.empty((count, 3))
     tips = np.empty((count, 2, 3))
     for p in range(count):
@@ -455,7 +477,7 @@ def pointing(a, b, centroid, axis, reach, ends, samples, points, segments, refin
             for s in range(3):
                 tips[p, end, s] = centroid[i, s] + ahead[s] * length
             at = 1 + 4 * end
-            out[p, at], out[p, at + 1] = _cone(samples[j], tips[p, end], ahead)
+            out[p, at], out[p, at + 1] = _cone(samples[j], tips[p, end], ahead, cos, miss)
             out[p, at + 2 : at + 4] = ends[i, front if end == 0 else 1 - front]
     for end in range(2):  # how many pairs share each b's exact pass decides BLAS's kernel
         at = 1 + 4 * end
