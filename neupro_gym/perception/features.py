@@ -204,16 +204,18 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
     count = counts.sum(0)
     ends = np.cumsum(count)
     starts = ends - count
-    sp = np.empty((int(ends[-1]) if n else 0, 3))
-    sums, second_upper, depth_sum = np.zeros((n, 3)), np.zeros((n, 6)), np.zeros((n, C))
-    low, high = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
-    cursor = starts.copy()
+    sp, z = np.empty((int(ends[-1]) if n else 0, 3)), np.empty(int(ends[-1]) if n else 0)
+    bounds = np.empty((C + 1, n), np.int64)  # where each camera's points of each object end
+    bounds[0] = starts
     for c, (camera, mask, depth, k, e) in enumerate(cameras):
-        args = (mask, depth, k, e, c, cursor, sp, sums, second_upper, depth_sum, low, high)
-        if not kernels.back_project(*args):
+        bounds[c + 1] = bounds[c]
+        if not kernels.back_project(mask, depth, k, e, bounds[c + 1], sp, z):
             raise FeatureError(
                 f"camera {camera!r}: depth is not finite and positive on the objects"
             )
+    sums, second_upper, depth_sum = np.empty((n, 3)), np.empty((n, 6)), np.empty((n, C))
+    low, high = np.empty((n, 3)), np.empty((n, 3))
+    kernels.moments(sp, z, bounds, sums, second_upper, depth_sum, low, high)
     mean_depth = depth_sum / np.maximum(pixels, 1)
     safe = np.maximum(count, 1)[:, None]
     seen = count > 0

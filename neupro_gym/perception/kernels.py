@@ -69,61 +69,55 @@ def label_counts(mask, counts):
 
 
 @njit(cache=CACHE)
-def back_project(mask, depth, k, e, camera, cursor, points, sums, second, depth_sum, low, high):
-    """World points of one camera's masked pixels (row after row), written per object at
-    ``cursor`` (advanced), with each object's sums of coordinates (``sums`` (n, 3)), of their
-    products (``second`` (n, 6), upper triangle row by row) and of depth (``depth_sum[:,
-    camera]``), and its box (``low``, ``high``). False if some masked depth is not finite and
-    positive. A run of one object's pixels sums in registers, in the same order."""
+def back_project(mask, depth, k, e, cursor, points, depths):
+    """World points and depths of one camera's masked pixels (row after row), written per
+    object at ``cursor`` (advanced). False if some masked depth is not finite and positive."""
     fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
     ok = True
-    i = -1
-    s0 = s1 = s2 = q0 = q1 = q2 = q3 = q4 = q5 = zs = 0.0
-    l0 = l1 = l2 = h0 = h1 = h2 = 0.0
-    at = 0
-    height, width = mask.shape
-    r, c = 0, -1
-    for flat in range(height * width + 1):  # one step past the last pixel stores the last run
-        c += 1
-        if c == width:
-            r, c = r + 1, 0
-        label = mask[r, c] if flat < height * width else 0
-        if label <= 0 and flat < height * width:
-            continue
-        if label - 1 != i:
-            if i >= 0:  # the run of object i ends: store its sums
-                sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
-                second[i, 0], second[i, 1], second[i, 2] = q0, q1, q2
-                second[i, 3], second[i, 4], second[i, 5] = q3, q4, q5
-                low[i, 0], low[i, 1], low[i, 2] = l0, l1, l2
-                high[i, 0], high[i, 1], high[i, 2] = h0, h1, h2
-                depth_sum[i, camera], cursor[i] = zs, at
+    for r in range(mask.shape[0]):
+        for c in range(mask.shape[1]):
+            label = mask[r, c]
             if label <= 0:
-                break
-            i = label - 1
-            s0, s1, s2 = sums[i, 0], sums[i, 1], sums[i, 2]
-            q0, q1, q2 = second[i, 0], second[i, 1], second[i, 2]
-            q3, q4, q5 = second[i, 3], second[i, 4], second[i, 5]
-            l0, l1, l2 = low[i, 0], low[i, 1], low[i, 2]
-            h0, h1, h2 = high[i, 0], high[i, 1], high[i, 2]
-            zs, at = depth_sum[i, camera], cursor[i]
-        z = np.float64(depth[r, c])
-        if not (np.isfinite(z) and z > 0):
-            ok = False
-        u = (c + 0.5 - cx) * z / fx
-        v = (r + 0.5 - cy) * z / fy
-        p0 = _gemm3(u, v, z, e[0, 0], e[0, 1], e[0, 2]) + e[0, 3]
-        p1 = _gemm3(u, v, z, e[1, 0], e[1, 1], e[1, 2]) + e[1, 3]
-        p2 = _gemm3(u, v, z, e[2, 0], e[2, 1], e[2, 2]) + e[2, 3]
-        points[at, 0], points[at, 1], points[at, 2] = p0, p1, p2
-        at += 1
-        s0, s1, s2 = s0 + p0, s1 + p1, s2 + p2
-        q0, q1, q2 = q0 + p0 * p0, q1 + p0 * p1, q2 + p0 * p2
-        q3, q4, q5 = q3 + p1 * p1, q4 + p1 * p2, q5 + p2 * p2
-        l0, l1, l2 = min(l0, p0), min(l1, p1), min(l2, p2)
-        h0, h1, h2 = max(h0, p0), max(h1, p1), max(h2, p2)
-        zs += z
+                continue
+            z = np.float64(depth[r, c])
+            ok &= np.isfinite(z) and z > 0
+            u = (c + 0.5 - cx) * z / fx
+            v = (r + 0.5 - cy) * z / fy
+            at = cursor[label - 1]
+            cursor[label - 1] = at + 1
+            points[at, 0] = _gemm3(u, v, z, e[0, 0], e[0, 1], e[0, 2]) + e[0, 3]
+            points[at, 1] = _gemm3(u, v, z, e[1, 0], e[1, 1], e[1, 2]) + e[1, 3]
+            points[at, 2] = _gemm3(u, v, z, e[2, 0], e[2, 1], e[2, 2]) + e[2, 3]
+            depths[at] = z
     return ok
+
+
+@njit(cache=CACHE)
+def moments(points, depths, bounds, sums, second, depth_sum, low, high):
+    """Per object ``i`` (its points from ``bounds[0, i]``, camera ``c``'s up to ``bounds[c + 1,
+    i]``): the sums of its points' coordinates (``sums`` (n, 3)), of their products
+    (``second`` (n, 6), upper triangle row by row) and per camera of depth (``depth_sum``), in
+    the points' order, and its box (``low``, ``high``; +-inf without points)."""
+    for i in range(sums.shape[0]):
+        s0 = s1 = s2 = q0 = q1 = q2 = q3 = q4 = q5 = 0.0
+        l0 = l1 = l2 = np.inf
+        h0 = h1 = h2 = -np.inf
+        for c in range(bounds.shape[0] - 1):
+            zs = 0.0
+            for at in range(bounds[c, i], bounds[c + 1, i]):
+                p0, p1, p2 = points[at, 0], points[at, 1], points[at, 2]
+                s0, s1, s2 = s0 + p0, s1 + p1, s2 + p2
+                q0, q1, q2 = q0 + p0 * p0, q1 + p0 * p1, q2 + p0 * p2
+                q3, q4, q5 = q3 + p1 * p1, q4 + p1 * p2, q5 + p2 * p2
+                l0, l1, l2 = min(l0, p0), min(l1, p1), min(l2, p2)
+                h0, h1, h2 = max(h0, p0), max(h1, p1), max(h2, p2)
+                zs += depths[at]
+            depth_sum[i, c] = zs
+        sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
+        second[i, 0], second[i, 1], second[i, 2] = q0, q1, q2
+        second[i, 3], second[i, 4], second[i, 5] = q3, q4, q5
+        low[i, 0], low[i, 1], low[i, 2] = l0, l1, l2
+        high[i, 0], high[i, 1], high[i, 2] = h0, h1, h2
 
 
 @njit(cache=CACHE)
@@ -190,6 +184,19 @@ def rect_counts(mask, rects, camera, out):
                 run, label = 1, k
 
 
+@njit(cache=CACHE, fastmath={"reassoc", "nnan", "nsz"})
+def _weighted_spread(weight, values):
+    """The standard deviation of ``values`` under ``weight`` (summing 1), its sums on vectors
+    (OpenBLAS sums them in an order of its own: they differ from numpy's in the last bits)."""
+    mean = 0.0
+    for j in range(values.shape[0]):
+        mean += weight[j] * values[j]
+    spread = 0.0
+    for j in range(values.shape[0]):
+        spread += weight[j] * (values[j] - mean) * (values[j] - mean)
+    return np.sqrt(spread)
+
+
 @njit(cache=CACHE)
 def ends(fine, centroid, eigvec, axis, share, reach, shape):
     """Per object, how far its ``fine`` points reach along ``+axis`` and ``-axis``
@@ -197,8 +204,8 @@ def ends(fine, centroid, eigvec, axis, share, reach, shape):
     principal axes) of the points in the last ``share`` of its length at either end
     (``shape`` (n, 2, 2))."""
     n, count = fine.shape[0], fine.shape[1]
-    along = np.empty(count)
-    across = np.empty((count, 2))
+    along, weight = np.empty(count), np.empty(count)
+    across = np.empty((2, count))
     for i in range(n):
         top, bottom = -np.inf, np.inf
         for j in range(count):
@@ -212,25 +219,20 @@ def ends(fine, centroid, eigvec, axis, share, reach, shape):
                 col = 1 - m
                 s = 0.0 + fine[i, j, 0] * eigvec[i, 0, col]
                 s += fine[i, j, 1] * eigvec[i, 1, col]
-                across[j, m] = s + fine[i, j, 2] * eigvec[i, 2, col]
+                across[m, j] = s + fine[i, j, 2] * eigvec[i, 2, col]
         reach[i, 0], reach[i, 1] = top, -bottom
         cut = share * (top - bottom)
-        for side in range(2):
+        for side in range(2):  # weights 1 / members on the end's points, 0 elsewhere
             members = 0
             for j in range(count):
-                if (along[j] >= top - cut) if side == 0 else (along[j] <= bottom + cut):
-                    members += 1
-            weight = 1.0 / max(members, 1)
+                member = (along[j] >= top - cut) if side == 0 else (along[j] <= bottom + cut)
+                weight[j] = member
+                members += member
+            scale = 1.0 / max(members, 1)
+            for j in range(count):
+                weight[j] *= scale
             for m in range(2):
-                mean = 0.0
-                for j in range(count):
-                    if (along[j] >= top - cut) if side == 0 else (along[j] <= bottom + cut):
-                        mean += weight * across[j, m]
-                spread = 0.0
-                for j in range(count):
-                    if (along[j] >= top - cut) if side == 0 else (along[j] <= bottom + cut):
-                        spread += weight * (across[j, m] - mean) ** 2
-                shape[i, side, m] = np.sqrt(spread)
+                shape[i, side, m] = _weighted_spread(weight, across[m])
 
 
 @njit(cache=CACHE)
