@@ -72,8 +72,8 @@ FINE = 512  # fine samples per object, of which ...
 NEAR = 64  # ... this many near the other object measure a pair's surface gap
 _SHUFFLE = np.random.default_rng(0).permutation(FINE)
 REFINE_COS = 0.8  # a pair whose coarse pointing cosine passes this is measured on every point
-_UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # a symmetric 3 x 3 matrix's entries
-_SYMMETRIC = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])  # where each of its 9 entries is in _UPPER
+# where each entry of a symmetric 3 x 3 matrix is in its upper triangle, read row by row
+_SYMMETRIC = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
 END = 0.25  # the share of an object's length at either end of its axis that describes the end
 _SURFACE = slice(PAIR_BASE.index("surface_gap"), PAIR_BASE.index("contact_share") + 1)
 _POINTING = slice(PAIR_BASE.index("point_cos_centre"), len(PAIR_BASE))
@@ -213,47 +213,28 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
             raise FeatureError(
                 f"camera {camera!r}: depth is not finite and positive on the objects"
             )
-    sums, second_upper, depth_sum = np.empty((n, 3)), np.empty((n, 6)), np.empty((n, C))
+    sums, second, depth_sum = np.empty((n, 3)), np.empty((n, 6)), np.empty((n, C))
     low, high = np.empty((n, 3)), np.empty((n, 3))
-    kernels.moments(sp, z, bounds, sums, second_upper, depth_sum, low, high)
-    mean_depth = depth_sum / np.maximum(pixels, 1)
-    safe = np.maximum(count, 1)[:, None]
-    seen = count > 0
-    low[~seen], high[~seen] = 0.0, 0.0
-    centroid = sums / safe  # a float even when no object has a pixel
-    second = second_upper[:, _SYMMETRIC].reshape(n, 3, 3) / safe[..., None]
-    cov = second - centroid[:, :, None] * centroid[:, None, :]
-    eigval, eigvec = np.linalg.eigh(cov + 1e-12 * np.eye(3))
-    spread = np.sqrt(np.clip(eigval[:, ::-1], 0, None))
-    axis = eigvec[:, :, 2]
-    axis = axis * np.where(axis[np.arange(n), np.abs(axis).argmax(1)] < 0, -1.0, 1.0)[:, None]
+    kernels.moments(sp, z, bounds, sums, second, depth_sum, low, high)
+    centroid, cov = np.empty((n, 3)), np.empty((n, 3, 3))
+    kernels.covariance(count, sums, second, _SYMMETRIC, centroid, cov)
+    eigval, eigvec = np.linalg.eigh(cov)
+    spread, axis = np.empty((n, 3)), np.empty((n, 3))
+    kernels.principal(eigval, eigvec, spread, axis)
     samples = _spread(sp, starts, ends, spec.points)
     fine = _spread(sp, starts, ends, FINE)
     reach, end_shape = np.empty((n, 2)), np.empty((n, 2, 2))
-    kernels.ends(fine, centroid, eigvec, np.ascontiguousarray(axis), END, reach, end_shape)
+    kernels.ends(fine, centroid, eigvec, axis, END, reach, end_shape)
     rects = np.empty((n, C, 4), np.int64)
     for c, (_, mask, _, k, e) in enumerate(cameras):
         kernels.project_boxes(low, high, k, e, *mask.shape, c, rects)
-    area = np.maximum((rects[..., 2] - rects[..., 0]) * (rects[..., 3] - rects[..., 1]), 1)
     # per object and camera, how many pixels of each label its projected box holds
     rect_counts = np.zeros((n, C, n + 1))
     for c, (_, mask, *_) in enumerate(cameras):
         kernels.rect_counts(mask, rects, c, rect_counts)
-    unary = np.concatenate(
-        [
-            centroid,
-            low,
-            high,
-            high - low,
-            np.abs(axis),
-            spread,
-            np.stack(
-                [np.log1p(pixels), (pixels > 0).astype(float), np.minimum(pixels / area, 1.0)], 2
-            ).reshape(n, 3 * C),
-        ],
-        1,
-    )
-    unary[~seen, : len(UNARY_BASE)] = 0.0
+    unary, area = np.empty((n, len(UNARY_BASE) + len(UNARY_CAMERA) * C)), np.empty((n, C))
+    args = (centroid, low, high, axis, spread, pixels, np.log1p(pixels), rects, area, unary)
+    kernels.unary_rows(*args)
     if spec.detector_features:
         own = np.asarray(detection.features, np.float32)
         if own.shape != (n, spec.detector_features):
@@ -271,11 +252,11 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
         ends=end_shape,
         spread=spread,
         pixels=pixels,
-        mean_depth=mean_depth,
+        mean_depth=depth_sum / np.maximum(pixels, 1),
         rects=rects,
         samples=samples,
         fine=fine,
-        rect_area=area.astype(np.float64),
+        rect_area=area,
         rect_counts=rect_counts,
         points=sp,
         segments=np.stack([starts, ends], 1),

@@ -97,7 +97,7 @@ def moments(points, depths, bounds, sums, second, depth_sum, low, high):
     """Per object ``i`` (its points from ``bounds[0, i]``, camera ``c``'s up to ``bounds[c + 1,
     i]``): the sums of its points' coordinates (``sums`` (n, 3)), of their products
     (``second`` (n, 6), upper triangle row by row) and per camera of depth (``depth_sum``), in
-    the points' order, and its box (``low``, ``high``; +-inf without points)."""
+    the points' order, and its box (``low``, ``high``; zero without points)."""
     for i in range(sums.shape[0]):
         s0 = s1 = s2 = q0 = q1 = q2 = q3 = q4 = q5 = 0.0
         l0 = l1 = l2 = np.inf
@@ -116,8 +116,69 @@ def moments(points, depths, bounds, sums, second, depth_sum, low, high):
         sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
         second[i, 0], second[i, 1], second[i, 2] = q0, q1, q2
         second[i, 3], second[i, 4], second[i, 5] = q3, q4, q5
+        if bounds[-1, i] == bounds[0, i]:
+            l0 = l1 = l2 = h0 = h1 = h2 = 0.0
         low[i, 0], low[i, 1], low[i, 2] = l0, l1, l2
         high[i, 0], high[i, 1], high[i, 2] = h0, h1, h2
+
+
+@njit(cache=CACHE)
+def covariance(count, sums, second, symmetric, centroid, cov):
+    """Per object of ``count`` points: its centroid and the covariance of its points (plus
+    ``1e-12`` on the diagonal, for the eigen-decomposition), from the sums of
+    :func:`moments` (``symmetric[3 * a + b]``: the column of ``second`` of entry ``(a, b)``)."""
+    for i in range(count.shape[0]):
+        safe = max(count[i], 1)
+        for a in range(3):
+            centroid[i, a] = sums[i, a] / safe
+        for a in range(3):
+            for b in range(3):
+                moment = second[i, symmetric[3 * a + b]] / safe
+                cov[i, a, b] = (moment - centroid[i, a] * centroid[i, b]) + (
+                    1e-12 if a == b else 0.0
+                )
+
+
+@njit(cache=CACHE)
+def principal(eigval, eigvec, spread, axis):
+    """Per object: the standard deviations along its principal axes, largest first, and its
+    major axis, signed so that its largest component is positive."""
+    for i in range(eigval.shape[0]):
+        for m in range(3):
+            spread[i, m] = np.sqrt(max(eigval[i, 2 - m], 0.0))
+        top = 0
+        for a in range(1, 3):
+            if abs(eigvec[i, a, 2]) > abs(eigvec[i, top, 2]):
+                top = a
+        sign = -1.0 if eigvec[i, top, 2] < 0 else 1.0
+        for a in range(3):
+            axis[i, a] = eigvec[i, a, 2] * sign
+
+
+@njit(cache=CACHE)
+def unary_rows(centroid, low, high, axis, spread, pixels, log_pixels, rects, area, out):
+    """Each object's row of ``features.UNARY_BASE`` and, per camera, ``UNARY_CAMERA`` columns
+    into ``out``, the base ones zero for an object no camera shows; ``area[i, c]``: the
+    pixels of its projected box ``rects[i, c]`` (at least 1)."""
+    for i in range(centroid.shape[0]):
+        seen = 0.0
+        for c in range(pixels.shape[1]):
+            seen += pixels[i, c]
+        for a in range(3):
+            if seen > 0:
+                out[i, a], out[i, 3 + a], out[i, 6 + a] = centroid[i, a], low[i, a], high[i, a]
+                out[i, 9 + a], out[i, 12 + a] = high[i, a] - low[i, a], abs(axis[i, a])
+                out[i, 15 + a] = spread[i, a]
+            else:
+                out[i, a] = out[i, 3 + a] = out[i, 6 + a] = out[i, 9 + a] = 0.0
+                out[i, 12 + a] = out[i, 15 + a] = 0.0
+        for c in range(pixels.shape[1]):
+            box = (rects[i, c, 2] - rects[i, c, 0]) * (rects[i, c, 3] - rects[i, c, 1])
+            area[i, c] = max(box, 1)
+            at = 18 + 3 * c
+            out[i, at] = log_pixels[i, c]
+            out[i, at + 1] = 1.0 if pixels[i, c] > 0 else 0.0
+            out[i, at + 2] = min(pixels[i, c] / area[i, c], 1.0)
 
 
 @njit(cache=CACHE)
