@@ -197,8 +197,9 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
     cameras = _camera_arrays(detection, views, spec)
     C = len(cameras)
     counts = np.zeros((C, n), np.int64)
-    for c, (camera, mask, *_) in enumerate(cameras):
-        if (top := kernels.label_counts(mask, counts[c])) > n:
+    runs = [kernels.label_runs(mask, counts[c]) for c, (_, mask, *_) in enumerate(cameras)]
+    for (camera, *_), (spans, _) in zip(cameras, runs, strict=True):
+        if len(spans) and (top := spans[:, 2].max()) > n:
             raise FeatureError(f"camera {camera!r}: label {top} in the mask, but {n} objects")
     pixels = counts.T.astype(np.float64)
     count = counts.sum(0)
@@ -207,9 +208,9 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
     sp, z = np.empty((int(ends[-1]) if n else 0, 3)), np.empty(int(ends[-1]) if n else 0)
     bounds = np.empty((C + 1, n), np.int64)  # where each camera's points of each object end
     bounds[0] = starts
-    for c, (camera, mask, depth, k, e) in enumerate(cameras):
+    for c, (camera, _, depth, k, e) in enumerate(cameras):
         bounds[c + 1] = bounds[c]
-        if not kernels.back_project(mask, depth, k, e, bounds[c + 1], sp, z):
+        if not kernels.back_project(runs[c], depth, k, e, bounds[c + 1], sp, z):
             raise FeatureError(
                 f"camera {camera!r}: depth is not finite and positive on the objects"
             )
@@ -230,8 +231,8 @@ def geometry(detection: Detection, views: Mapping, spec: FeatureSpec) -> Geometr
         kernels.project_boxes(low, high, k, e, *mask.shape, c, rects)
     # per object and camera, how many pixels of each label its projected box holds
     rect_counts = np.zeros((n, C, n + 1))
-    for c, (_, mask, *_) in enumerate(cameras):
-        kernels.rect_counts(mask, rects, c, rect_counts)
+    for c in range(C):
+        kernels.rect_counts(runs[c], rects, c, rect_counts)
     unary, area = np.empty((n, len(UNARY_BASE) + len(UNARY_CAMERA) * C)), np.empty((n, C))
     args = (centroid, low, high, axis, spread, pixels, np.log1p(pixels), rects, area, unary)
     kernels.unary_rows(*args)

@@ -1,19 +1,19 @@
 """Compiled loops behind :mod:`neupro_gym.perception.features` (numba, which robosuite needs).
 
-The features are defined by numpy code: matrix products through OpenBLAS, reductions and
-element-wise steps. Each loop here computes the same numbers in the same order of operations,
-with OpenBLAS's fused multiply-adds where the numpy code took a matrix product (:func:`_gemm3`
-for a product of two matrices, :func:`_gemv3` for a matrix and one vector), so a frame's
-features do not depend on which code computed them; only the weighted means of an end's
-width and thickness (long BLAS sums) may differ in their last bit. One call does one frame's
-pixels of one camera, or all of a frame's objects or pairs: no Python loop over objects or
-pairs remains.
+The features were first computed by numpy code (matrix products through OpenBLAS, reductions,
+element-wise steps), and the shipped model and every cached feature table hold its numbers.
+Each loop here computes the same numbers in the same order of operations, with OpenBLAS's fused
+multiply-adds where that code took a matrix product (:func:`_gemm3` for a product of two
+matrices, :func:`_gemv3` for a matrix and one vector), so the features are the same to the last
+bit; only the end widths and thicknesses (weighted sums, which BLAS sums in an order of its
+own) may differ from them in the last bits before rounding to float32. One call does one
+camera's pixels, or all of a frame's objects or pairs: no Python loop over objects or pairs.
 
 >>> import numpy as np
->>> mask = np.array([[0, 1], [2, 1]], np.int32)
 >>> counts = np.zeros(2, np.int64)
->>> int(label_counts(mask, counts)), counts.tolist()
-(2, [2, 1])
+>>> runs, row_starts = label_runs(np.array([[0, 1, 1], [2, 2, 1]], np.int32), counts)
+>>> runs.tolist(), row_starts.tolist(), counts.tolist()
+([[0, 1, 0], [1, 3, 1], [0, 2, 2], [2, 3, 1]], [0, 2, 4], [3, 2])
 """
 
 from __future__ import annotations
@@ -49,46 +49,56 @@ def _gemv3(x0, x1, x2, y0, y1, y2):
 
 
 @njit(cache=CACHE)
-def label_counts(mask, counts):
-    """Add each label's pixel count (label ``k`` to ``counts[k - 1]``; labels above
-    ``len(counts)`` are not counted) and return the largest label."""
-    top = 0
-    n = counts.shape[0]
-    for r in range(mask.shape[0]):
-        run, label = 0, mask[r, 0] if mask.shape[1] else 0
-        for c in range(mask.shape[1] + 1):  # runs of one label count in a register
-            k = mask[r, c] if c < mask.shape[1] else -1
-            if k == label:
-                run += 1
+def label_runs(mask, counts):
+    """The runs of equal labels of each row of ``mask``: ``(runs, row_starts)``, runs (R, 3)
+    ``column, end column, label`` row after row, row ``r``'s from ``row_starts[r]`` to
+    ``row_starts[r + 1]``. Adds each label's pixel count (label ``k`` to ``counts[k - 1]``;
+    labels above ``len(counts)`` are not counted); the largest label is ``runs[:, 2].max()``."""
+    height, width = mask.shape
+    runs = np.empty((height * width, 3), np.int64)
+    row_starts = np.empty(height + 1, np.int64)
+    n, total = counts.shape[0], 0
+    for r in range(height):
+        row_starts[r] = total
+        start = 0
+        for c in range(1, width + 1):
+            if c < width and mask[r, c] == mask[r, start]:
                 continue
+            label = mask[r, start]
+            runs[total, 0], runs[total, 1], runs[total, 2] = start, c, label
+            total += 1
             if 0 < label <= n:
-                counts[label - 1] += run
-            top = max(top, label)
-            run, label = 1, k
-    return top
+                counts[label - 1] += c - start
+            start = c
+    row_starts[height] = total
+    return runs[:total], row_starts
 
 
 @njit(cache=CACHE)
-def back_project(mask, depth, k, e, cursor, points, depths):
-    """World points and depths of one camera's masked pixels (row after row), written per
-    object at ``cursor`` (advanced). False if some masked depth is not finite and positive."""
+def back_project(runs, depth, k, e, cursor, points, depths):
+    """World points and depths of one camera's labelled pixels (row after row; the
+    :func:`label_runs` of its mask), written per object at ``cursor`` (advanced). False if
+    some labelled depth is not finite and positive."""
     fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
     ok = True
-    for r in range(mask.shape[0]):
-        for c in range(mask.shape[1]):
-            label = mask[r, c]
+    row_starts = runs[1]
+    for r in range(row_starts.shape[0] - 1):
+        for run in range(row_starts[r], row_starts[r + 1]):
+            start, stop, label = runs[0][run, 0], runs[0][run, 1], runs[0][run, 2]
             if label <= 0:
                 continue
-            z = np.float64(depth[r, c])
-            ok &= np.isfinite(z) and z > 0
-            u = (c + 0.5 - cx) * z / fx
-            v = (r + 0.5 - cy) * z / fy
             at = cursor[label - 1]
-            cursor[label - 1] = at + 1
-            points[at, 0] = _gemm3(u, v, z, e[0, 0], e[0, 1], e[0, 2]) + e[0, 3]
-            points[at, 1] = _gemm3(u, v, z, e[1, 0], e[1, 1], e[1, 2]) + e[1, 3]
-            points[at, 2] = _gemm3(u, v, z, e[2, 0], e[2, 1], e[2, 2]) + e[2, 3]
-            depths[at] = z
+            cursor[label - 1] = at + stop - start
+            for c in range(start, stop):
+                z = np.float64(depth[r, c])
+                ok &= np.isfinite(z) and z > 0
+                u = (c + 0.5 - cx) * z / fx
+                v = (r + 0.5 - cy) * z / fy
+                points[at, 0] = _gemm3(u, v, z, e[0, 0], e[0, 1], e[0, 2]) + e[0, 3]
+                points[at, 1] = _gemm3(u, v, z, e[1, 0], e[1, 1], e[1, 2]) + e[1, 3]
+                points[at, 2] = _gemm3(u, v, z, e[2, 0], e[2, 1], e[2, 2]) + e[2, 3]
+                depths[at] = z
+                at += 1
     return ok
 
 
@@ -227,22 +237,23 @@ def project_boxes(low, high, k, e, height, width, camera, rects):
 
 
 @njit(cache=CACHE)
-def rect_counts(mask, rects, camera, out):
+def rect_counts(runs, rects, camera, out):
     """``out[i, camera, k]``: pixels of label ``k`` in object ``i``'s rectangle ``rects[i,
-    camera]`` (x0, y0, x1, y1, clipped to the image)."""
+    camera]`` (x0, y0, x1, y1, clipped to the image), from the :func:`label_runs` of the
+    camera's mask."""
     top = out.shape[2]
+    spans, row_starts = runs
     for i in range(rects.shape[0]):
         x0, y0, x1, y1 = rects[i, camera]
         for r in range(y0, y1):
-            run, label = 0, mask[r, x0] if x1 > x0 else 0
-            for c in range(x0, x1 + 1):  # runs of one label count in a register
-                k = mask[r, c] if c < x1 else -1
-                if k == label:
-                    run += 1
+            for run in range(row_starts[r], row_starts[r + 1]):
+                start, stop, label = spans[run, 0], spans[run, 1], spans[run, 2]
+                if stop <= x0:
                     continue
+                if start >= x1:
+                    break
                 if 0 <= label < top:
-                    out[i, camera, label] += run
-                run, label = 1, k
+                    out[i, camera, label] += min(stop, x1) - max(start, x0)
 
 
 @njit(cache=CACHE, fastmath={"reassoc", "nnan", "nsz"})
