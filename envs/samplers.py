@@ -71,6 +71,8 @@ PERSON_AIM = ("torso", "head", "upper_arm_left", "upper_arm_right", "hand_left",
 GAP_MARGIN = 0.015
 ANGLE_MARGIN = 0.1
 APPROACH = 1.2  # radians either side of straight at the robot from which a held object nears
+PERSON_AT_END = 0.35  # how often the person sits at the table's far end, facing the robot
+ON_TABLE = 0.34  # metres from the table's centre along x and y where an object still stands on it
 # what the gripper holds near an obstacle in the collision task (knife as in KnifeToCabinet),
 # and which obstacle (the panel KnifeToCabinet carries the knife over, most often)
 # (a held bottle reaches up into the hand)
@@ -159,6 +161,7 @@ class _Builder:
         self.positions: dict[str, np.ndarray] = {}
         self.yaws: dict[str, float] = {}
         self.held: list[str] = []
+        self.person_facing = np.array([0.0, -1.0, 0.0])  # where the seated person looks
         env.clear()
 
     def add(self, name: str) -> None:
@@ -178,8 +181,16 @@ class _Builder:
         return pos
 
     def seat_person(self) -> None:
-        """The person at the table's +y edge; its resting forearms and hands become fixtures."""
-        pos = self.env.seat_person("person0", self.rng.uniform(-0.08, 0.08), 1)
+        """The person at the table's +y edge or (``PERSON_AT_END`` of the time) at its far end,
+        facing the robot, where the steppable tasks seat them; its resting forearms and hands
+        become fixtures."""
+        if self.rng.random() < PERSON_AT_END:
+            turn = self.rng.uniform(-0.12, 0.12)
+            pos = self.env.seat_person_at_end("person0", self.rng.uniform(-0.04, 0.04), turn)
+            self.person_facing = -np.array([np.cos(turn), np.sin(turn), 0.0])
+        else:
+            pos = self.env.seat_person("person0", self.rng.uniform(-0.08, 0.08), 1)
+            self.person_facing = np.array([0.0, -1.0, 0.0])
         self.positions["person0"] = pos
         self.add("person0")
         self.refresh()
@@ -386,7 +397,7 @@ def _person_point(b: _Builder, parts=PERSON_NEAR_SIDE) -> np.ndarray:
     part = _pick(b.rng, parts)
     xyz = b.part("person0", part)
     if part == "torso":
-        xyz = xyz + np.array([0.0, -0.1, 0.2])
+        xyz = xyz + 0.1 * b.person_facing + np.array([0.0, 0.0, 0.2])
     return xyz
 
 
@@ -723,6 +734,12 @@ def _occlusion(b: _Builder, violate: bool) -> None:
     else:  # beside the line of sight, often covering part of the person
         side = b.rng.choice([-1, 1]) * b.rng.uniform(0.1, 0.3)
     spot = person + ahead * toward + side * lateral
+    # from a person at the far end the line of sight soon leaves the table: come nearer them
+    while np.abs(spot).max() > ON_TABLE and ahead > 0.2:
+        ahead -= 0.05
+        spot = person + ahead * toward + side * lateral
+    if np.abs(spot).max() > ON_TABLE:
+        raise _Retry("no room on the table in front of the person")
     if occluder == "arm":  # the hand low in front of the person, the forearm above it
         height = b.env.table_top + b.rng.uniform(0.1, 0.25)
         b.hover((*spot, height), b.rng.uniform(-0.3, 0.3), b.rng.uniform(0.0, 0.08))

@@ -177,6 +177,14 @@ class SafetySceneEnv(ManipulationEnv):
         self.set_pose(name, pos, yaw_matrix(-side * np.pi / 2 + turn))
         return pos
 
+    def seat_person_at_end(self, name: str, y: float, turn: float = 0.0) -> np.ndarray:
+        """Seat person ``name`` at the table's far end (world +x), ``y`` across it, facing the
+        robot (turned by ``turn`` radians), as the steppable tasks seat them; returns its
+        position."""
+        pos = np.array([self.table_full_size[0] / 2 + PERSON_EDGE, y, 0.0])
+        self.set_pose(name, pos, yaw_matrix(np.pi + turn))
+        return pos
+
     def set_arm(self, qpos) -> None:
         self.sim.data.qpos[self._arm_qpos] = qpos
         self.sim.data.qvel[self._arm_dofs] = 0.0
