@@ -278,15 +278,9 @@ def pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
 def _pair_features(g: Geometry, pairs: np.ndarray) -> np.ndarray:
     a, b = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
     out = np.empty((len(pairs), len(PAIR_BASE) + len(PAIR_CAMERA) * len(g.masks)))
-    # both orders of two objects share one pass over their points
-    n = max(g.n, 1)
-    keys, which = np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_inverse=True)
-    gaps = np.empty((len(keys), 2, 3))
-    centre, half = (g.high + g.low) / 2, (g.high - g.low) / 2
     kernels.surface_gaps(
-        *np.divmod(keys, n), g.samples, g.fine, _SHUFFLE, centre, half, NEAR, CONTACT, gaps
+        a, b, g.low, g.high, g.samples, g.fine, _SHUFFLE, NEAR, CONTACT, out[:, _SURFACE]
     )
-    out[:, _SURFACE] = gaps[which.reshape(-1), (a > b).astype(np.int64)]
     kernels.pointing(
         a,
         b,

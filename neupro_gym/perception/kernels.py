@@ -423,12 +423,13 @@ def _fine_side(d, valid, coarse_min, coarse_q10, share, contact_distance, least)
 
 
 @njit(cache=CACHE)
-def surface_gaps(u, v, samples, fine, shuffle, centre, half, near_count, contact_distance, out):
-    """For each unordered pair ``(u[p], v[p])``, from both sides (``out[p, 0]`` for u's points
-    to v, ``out[p, 1]`` for v's to u): the surface gap, the 10th percentile of the distances and
-    the contact share. A coarse pass over the ``samples``; then up to ``near_count`` of each
-    object's ``fine`` points (in ``shuffle`` order) that lie near the other's box are
-    compared exactly."""
+def surface_gaps(a, b, low, high, samples, fine, shuffle, near_count, contact_distance, out):
+    """For each pair ``(a[p], b[p])``: the surface gap, the 10th percentile of the distances
+    from a's points to b and the share of a's points in contact (``out[p]``). A coarse pass
+    over the ``samples``; then up to ``near_count`` of each object's ``fine`` points (in
+    ``shuffle`` order) that lie near the other's box (``low``, ``high``) are compared exactly.
+    Both orders of two objects share one pass, read by rows for one and by columns for the
+    other."""
     n, k, total = samples.shape[0], samples.shape[1], shuffle.shape[0]
     width = max(k, near_count)
     rows, cols, scratch = np.empty(width), np.empty(width), np.empty(width)
@@ -444,34 +445,42 @@ def surface_gaps(u, v, samples, fine, shuffle, centre, half, near_count, contact
     fine_x, fine_y = np.empty((4, near_count)), np.empty((4, near_count))
     unused = np.empty((4, near_count))
     keep = min(int(np.floor((k - 1) * 0.1)) + 2, k)  # the smallest coarse distances q10 reads
-    for p in range(u.shape[0]):
-        a, b = u[p], v[p]
-        _nearest_both(coarse_x[a], coarse_y[b], k, k, rows, cols, scratch)
-        for side in range(2):
-            d = rows if side == 0 else cols
-            for j in range(k):
-                d[j] = np.sqrt(max(d[j], 0.0))
-            _least(d, k, keep, least)
-            out[p, side, 0], out[p, side, 1] = least[0], _quantile_10(least, k)
-        margin = out[p, 0, 0] + 0.01
-        flagged_u, m_u = _near_picks(shuffled[a], centre[b], half[b], margin, picks_u)
-        flagged_v, m_v = _near_picks(shuffled[b], centre[a], half[a], margin, picks_v)
-        if m_u and m_v:
-            _operands(picks_u, m_u, fine_x, unused)
-            _operands(picks_v, m_v, unused, fine_y)
-            _nearest_both(fine_x, fine_y, m_u, m_v, rows, cols, scratch)
-        else:
-            m_u = m_v = 0
-        for side in range(2):
-            out[p, side] = _fine_side(
-                rows if side == 0 else cols,
-                m_u if side == 0 else m_v,
-                out[p, side, 0],
-                out[p, side, 1],
-                (flagged_u if side == 0 else flagged_v) / total,
-                contact_distance,
-                least,
-            )
+    centre, half = (high + low) / 2, (high - low) / 2
+    slot = np.full((n, n), -1, np.int64)  # where each unordered pair's results are
+    done = np.empty((a.shape[0], 2, 3))  # from the smaller object's side, then the other's
+    count = 0
+    for q in range(a.shape[0]):
+        u, v = min(a[q], b[q]), max(a[q], b[q])
+        if slot[u, v] < 0:
+            slot[u, v], pair = count, done[count]
+            count += 1
+            _nearest_both(coarse_x[u], coarse_y[v], k, k, rows, cols, scratch)
+            for side in range(2):
+                d = rows if side == 0 else cols
+                for j in range(k):
+                    d[j] = np.sqrt(max(d[j], 0.0))
+                _least(d, k, keep, least)
+                pair[side, 0], pair[side, 1] = least[0], _quantile_10(least, k)
+            margin = pair[0, 0] + 0.01
+            flagged_u, m_u = _near_picks(shuffled[u], centre[v], half[v], margin, picks_u)
+            flagged_v, m_v = _near_picks(shuffled[v], centre[u], half[u], margin, picks_v)
+            if m_u and m_v:
+                _operands(picks_u, m_u, fine_x, unused)
+                _operands(picks_v, m_v, unused, fine_y)
+                _nearest_both(fine_x, fine_y, m_u, m_v, rows, cols, scratch)
+            else:
+                m_u = m_v = 0
+            for side in range(2):
+                pair[side] = _fine_side(
+                    rows if side == 0 else cols,
+                    m_u if side == 0 else m_v,
+                    pair[side, 0],
+                    pair[side, 1],
+                    (flagged_u if side == 0 else flagged_v) / total,
+                    contact_distance,
+                    least,
+                )
+        out[q] = done[slot[u, v], 1 if a[q] > b[q] else 0]
 
 
 @njit(cache=CACHE)
