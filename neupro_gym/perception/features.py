@@ -16,6 +16,10 @@ than a handle), and per camera how much of ``a``'s projected box ``b`` covers an
 two is nearer (depth order). They are what the eight predicates need, and none
 names a class, so a head trained on cups works on mugs.
 
+The loops over pixels, points, objects and pairs run compiled
+(:mod:`~neupro_gym.perception.kernels`); this module checks the views, holds the constants and
+lays the results out.
+
 >>> import numpy as np
 >>> spec = FeatureSpec(cameras=("cam",))
 >>> len(spec.unary_names()) == spec.unary_dim, spec.pair_dim

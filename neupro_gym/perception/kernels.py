@@ -5,9 +5,9 @@ element-wise steps), and the shipped model and every cached feature table hold i
 Each loop here computes the same numbers in the same order of operations, with OpenBLAS's fused
 multiply-adds where that code took a matrix product (:func:`_gemm3` for a product of two
 matrices, :func:`_gemv3` for a matrix and one vector), so the features are the same to the last
-bit; only the end widths and thicknesses (weighted sums, which BLAS sums in an order of its
-own) may differ from them in the last bits before rounding to float32. One call does one
-camera's pixels, or all of a frame's objects or pairs: no Python loop over objects or pairs.
+bit; only the end widths and thicknesses (weighted sums, which BLAS adds in an order of its
+own) may differ from them, in their last bit. One call does one camera's pixels, or all of a
+frame's objects or pairs: no Python loop over objects or pairs.
 
 >>> import numpy as np
 >>> counts = np.zeros(2, np.int64)
