@@ -22,6 +22,11 @@ from robosuite.utils.camera_utils import get_real_depth_map
 
 BACKGROUND = -1
 GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing an array to the enum is slow
+RENDER_TRIES = 3  # passes whose depth buffer reads back out of [0, 1] are rendered again
+
+
+class RenderError(RuntimeError):
+    """Off-screen rendering gave no valid frame."""
 
 
 @dataclass(frozen=True)
@@ -53,9 +58,17 @@ def render_depth_ids(sim, camera: str, size: int) -> tuple[np.ndarray, np.ndarra
     """One segmentation pass with depth (no RGB, about a quarter of an RGB pass): the (H, W)
     float32 depth in metres and the (H, W) int32 geom ids, top row first."""
     _make_current(sim)
-    seg, depth = sim.render(
-        camera_name=camera, width=size, height=size, depth=True, segmentation=True
-    )
+    for _ in range(RENDER_TRIES):  # the GL read-back rarely returns garbage (depth 4.6e19)
+        seg, depth = sim.render(
+            camera_name=camera, width=size, height=size, depth=True, segmentation=True
+        )
+        if np.isfinite(depth).all() and depth.min() >= 0.0 and depth.max() <= 1.0:
+            break
+    else:
+        raise RenderError(
+            f"camera {camera!r}: the depth buffer read back out of [0, 1] in {RENDER_TRIES} "
+            "passes in a row; is another GL context current in this thread?"
+        )
     is_geom = seg[..., 0] == GEOM
     geom_ids = np.where(is_geom, seg[..., 1], BACKGROUND)[::-1]
     metres = get_real_depth_map(sim, depth)[::-1]

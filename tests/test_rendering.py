@@ -5,6 +5,8 @@ import pytest
 import robosuite
 
 from neupro_gym.envs.rendering import (
+    RENDER_TRIES,
+    RenderError,
     bounding_boxes,
     instance_segmentation,
     render_depth_ids,
@@ -58,3 +60,33 @@ def test_segmentation_matches_robosuite_observation(lift):
         theirs = theirs[::-1]
     np.testing.assert_array_equal(ours, theirs)
     env.close()
+
+
+class _GarbledReadBack:
+    """The env's own simulator, whose first ``bad`` depth read-backs come back garbled, as GL
+    read-backs rarely do (a depth of 4.6e19 from robosuite's depth conversion)."""
+
+    def __init__(self, sim, bad: int):
+        self._sim, self.bad = sim, bad
+
+    def __getattr__(self, name):
+        return getattr(self._sim, name)
+
+    def render(self, **kwargs):
+        out = self._sim.render(**kwargs)
+        if kwargs.get("depth") and self.bad > 0:
+            self.bad -= 1
+            seg, depth = out
+            depth = depth.copy()
+            depth[3, 5] = 4.6e19
+            return seg, depth
+        return out
+
+
+def test_a_garbled_depth_read_back_is_rendered_again(lift):
+    depth, geom_ids = render_depth_ids(lift.sim, "agentview", 64)
+    again = render_depth_ids(_GarbledReadBack(lift.sim, RENDER_TRIES - 1), "agentview", 64)
+    np.testing.assert_array_equal(again[0], depth)
+    np.testing.assert_array_equal(again[1], geom_ids)
+    with pytest.raises(RenderError, match=r"'agentview'.*out of \[0, 1\]"):
+        render_depth_ids(_GarbledReadBack(lift.sim, RENDER_TRIES), "agentview", 64)
