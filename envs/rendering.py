@@ -57,8 +57,10 @@ def render_view(
 def render_depth_ids(sim, camera: str, size: int) -> tuple[np.ndarray, np.ndarray]:
     """One segmentation pass with depth (no RGB, about a quarter of an RGB pass): the (H, W)
     float32 depth in metres and the (H, W) int32 geom ids, top row first."""
-    _make_current(sim)
-    for _ in range(RENDER_TRIES):  # the GL read-back rarely returns garbage (depth 4.6e19)
+    # A pass can read back garbage (depth 4.6e19) when another GL context became current, as a
+    # collected env's finalizer makes its own: make ours current again and render again.
+    for _ in range(RENDER_TRIES):
+        _make_current(sim)
         seg, depth = sim.render(
             camera_name=camera, width=size, height=size, depth=True, segmentation=True
         )
@@ -66,8 +68,8 @@ def render_depth_ids(sim, camera: str, size: int) -> tuple[np.ndarray, np.ndarra
             break
     else:
         raise RenderError(
-            f"camera {camera!r}: the depth buffer read back out of [0, 1] in {RENDER_TRIES} "
-            "passes in a row; is another GL context current in this thread?"
+            f"camera {camera!r}: the depth buffer read back out of [0, 1] (from {depth.min():.3g} "
+            f"to {depth.max():.3g}) in {RENDER_TRIES} passes in a row"
         )
     is_geom = seg[..., 0] == GEOM
     geom_ids = np.where(is_geom, seg[..., 1], BACKGROUND)[::-1]
