@@ -57,8 +57,8 @@ def render_view(
 def render_depth_ids(sim, camera: str, size: int) -> tuple[np.ndarray, np.ndarray]:
     """One segmentation pass with depth (no RGB, about a quarter of an RGB pass): the (H, W)
     float32 depth in metres and the (H, W) int32 geom ids, top row first."""
-    # A pass can read back garbage (depth 4.6e19) when another GL context became current, as a
-    # collected env's finalizer makes its own: make ours current again and render again.
+    # A pass rarely reads back garbage (NaN or 4.6e19 where GL wrote nothing): make the env's
+    # context current again and render again.
     for _ in range(RENDER_TRIES):
         _make_current(sim)
         seg, depth = sim.render(

@@ -1,10 +1,13 @@
 """Off-screen rendering of a real robosuite scene on this machine (MUJOCO_GL=egl)."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import robosuite
 
 from neupro_gym.envs.rendering import (
+    GEOM,
     RENDER_TRIES,
     RenderError,
     bounding_boxes,
@@ -62,31 +65,35 @@ def test_segmentation_matches_robosuite_observation(lift):
     env.close()
 
 
-class _GarbledReadBack:
-    """The env's own simulator, whose first ``bad`` depth read-backs come back garbled, as GL
-    read-backs rarely do (a depth of 4.6e19 from robosuite's depth conversion)."""
+class _ReadBacks:
+    """A simulator's render calls, without GL: an all-geom-7 frame at normalised depth 0.5,
+    whose first ``bad`` depth read-backs come back garbled (GL read-backs rarely do: NaN or
+    4.6e19 where nothing was written)."""
 
-    def __init__(self, sim, bad: int):
-        self._sim, self.bad = sim, bad
+    model = SimpleNamespace(
+        stat=SimpleNamespace(extent=1.0),
+        vis=SimpleNamespace(map=SimpleNamespace(znear=0.01, zfar=50.0)),
+    )
 
-    def __getattr__(self, name):
-        return getattr(self._sim, name)
+    def __init__(self, bad: int):
+        self.bad, self.calls = bad, 0
 
-    def render(self, **kwargs):
-        out = self._sim.render(**kwargs)
-        if kwargs.get("depth") and self.bad > 0:
+    def render(self, camera_name, width, height, depth, segmentation):
+        self.calls += 1
+        seg = np.zeros((height, width, 2), np.int32)
+        seg[..., 0], seg[..., 1] = GEOM, 7
+        z = np.full((height, width), 0.5, np.float32)
+        if self.bad:
             self.bad -= 1
-            seg, depth = out
-            depth = depth.copy()
-            depth[3, 5] = 4.6e19
-            return seg, depth
-        return out
+            z[3, 5] = np.nan if self.bad % 2 else 4.6e19
+        return seg, z
 
 
-def test_a_garbled_depth_read_back_is_rendered_again(lift):
-    depth, geom_ids = render_depth_ids(lift.sim, "agentview", 64)
-    again = render_depth_ids(_GarbledReadBack(lift.sim, RENDER_TRIES - 1), "agentview", 64)
-    np.testing.assert_array_equal(again[0], depth)
-    np.testing.assert_array_equal(again[1], geom_ids)
+def test_a_garbled_depth_read_back_is_rendered_again():
+    sim = _ReadBacks(bad=RENDER_TRIES - 1)
+    depth, geom_ids = render_depth_ids(sim, "agentview", 8)
+    assert sim.calls == RENDER_TRIES and (geom_ids == 7).all()
+    near, far = 0.01, 50.0
+    np.testing.assert_allclose(depth, near / (1.0 - 0.5 * (1.0 - near / far)), rtol=1e-6)
     with pytest.raises(RenderError, match=r"'agentview'.*out of \[0, 1\]"):
-        render_depth_ids(_GarbledReadBack(lift.sim, RENDER_TRIES), "agentview", 64)
+        render_depth_ids(_ReadBacks(bad=RENDER_TRIES), "agentview", 8)
