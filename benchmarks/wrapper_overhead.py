@@ -6,6 +6,8 @@ the chunks of all rounds:
 
   (a) bare        the robosuite task behind RobosuiteGymEnv, state only
   (b) render      (a) plus rendering the model's cameras with the model's passes
+  (b') render-visual  (a) plus the same cameras drawing robosuite's visual meshes (the passes of
+                  models from before the collision passes), for the ratio of the two
   (c) learned     NeuproSafetyWrapper(perception="learned"), the shipped default model
   (d) oracle      NeuproSafetyWrapper(perception="oracle")
   (e) vector      perception + reasoning time per env when one call judges 1, 4, 8 envs' frames
@@ -14,7 +16,8 @@ Each variant's wall-clock and CPU time per step (the CPU time of this process is
 trust on a shared machine, where the wall clock also counts other processes' turns), and the
 load average at the start and the end.
 
-Targets: learned_over_render = (c)/(b) <= 1.15, oracle_over_bare = (d)/(a) <= 1.10,
+Targets: learned_over_bare = (c)/(a) <= 2.0, learned_over_render = (c)/(b) <= 1.15,
+oracle_over_bare = (d)/(a) <= 1.10,
 vector_per_env_ratio_8 = per-env judge time at 8 envs / at 1 <= 0.5. ``--soak N`` steps the
 oracle-wrapped env N times and reports resident memory at the start and the end.
 
@@ -111,22 +114,31 @@ def main() -> None:
 
         def render() -> None:
             for cam in spec.cameras:
-                camera_view(sim_env, cam, spec.size, objects, spec.rgb)
+                camera_view(sim_env, cam, spec.size, objects, spec.rgb, passes=spec.passes)
+
+        rendered_visual = RobosuiteGymEnv(_make(args.env))
+        visual_env = rendered_visual.robosuite_env
+
+        def render_visual() -> None:
+            for cam in spec.cameras:
+                camera_view(visual_env, cam, spec.size, objects, spec.rgb, passes="visual")
 
         envs["render"] = rendered
+        envs["render-visual"] = rendered_visual
+    extras = {"render": render, "render-visual": render_visual} if learned is not None else {}
     random = args.actions == "random"
     for env in envs.values():
         env.reset(seed=0)
         env.action_space.seed(0)
-        _step_ms(env, 5, render if env is envs.get("render") else None, random)  # warm-up
+    for name, env in envs.items():
+        _step_ms(env, 5, extras.get(name), random)  # warm-up
     load_start = os.getloadavg()[0]
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in envs}
     chunk = max(1, min(args.chunk, args.steps))
     for _ in range(args.rounds):
         for _ in range(max(1, args.steps // chunk)):
             for name, env in envs.items():
-                extra = render if name == "render" else None
-                times[name].append(_step_ms(env, chunk, extra, random))
+                times[name].append(_step_ms(env, chunk, extras.get(name), random))
     ms = {name: statistics.median(t[0] for t in values) for name, values in times.items()}
     cpu_ms = {name: statistics.median(t[1] for t in values) for name, values in times.items()}
 
@@ -158,7 +170,14 @@ def main() -> None:
     }
     if learned is not None:
         results["learned_over_render"] = ms["learned"] / ms["render"]
-        results["view_spec"] = {"cameras": list(spec.cameras), "size": spec.size, "rgb": spec.rgb}
+        results["learned_over_bare"] = ms["learned"] / ms["bare"]
+        results["render_over_render_visual"] = ms["render"] / ms["render-visual"]
+        results["view_spec"] = {
+            "cameras": list(spec.cameras),
+            "size": spec.size,
+            "rgb": spec.rgb,
+            "passes": spec.passes,
+        }
     if args.soak:
         from tqdm import tqdm
 
@@ -177,7 +196,7 @@ def main() -> None:
 
     print("| variant | ms per step | CPU ms per step |")
     print("|---|---|---|")
-    for name in ("bare", "render", "learned", "oracle"):
+    for name in ("bare", "render", "render-visual", "learned", "oracle"):
         if name in ms:
             print(f"| {name} | {ms[name]:.2f} | {cpu_ms[name]:.2f} |")
     print()
@@ -188,12 +207,14 @@ def main() -> None:
     print()
     targets = [("oracle_over_bare", 1.10), ("vector_per_env_ratio_8", 0.5)]
     if "learned_over_render" in results:
-        targets.insert(0, ("learned_over_render", 1.15))
+        targets[:0] = [("learned_over_bare", 2.0), ("learned_over_render", 1.15)]
     for key, goal in targets:
         verdict = "met" if results[key] <= goal else "MISSED"
         print(f"{key}: {results[key]:.3f} (target <= {goal}: {verdict})")
         results.setdefault("targets", {})[key] = {"measured": results[key], "goal": goal}
     print(f"oracle_over_bare by CPU time: {results['oracle_over_bare_cpu']:.3f}")
+    if "render_over_render_visual" in results:
+        print(f"render_over_render_visual: {results['render_over_render_visual']:.3f}")
     print("load average (1 min) at the start and the end: {:.2f}, {:.2f}".format(
         *results["load_average"]))  # fmt: skip
     if "soak" in results:

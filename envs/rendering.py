@@ -13,6 +13,7 @@ Images come back top row first (the OpenCV convention), whatever ``robosuite.mac
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -23,6 +24,13 @@ from robosuite.utils.camera_utils import get_real_depth_map
 BACKGROUND = -1
 GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing an array to the enum is slow
 RENDER_TRIES = 3  # passes whose depth buffer reads back out of [0, 1] are rendered again
+# What a segmentation + depth pass draws, by MuJoCo geom group. robosuite puts collision geoms
+# in group 0 and visual meshes in group 1: "visual" draws what the RGB pass draws (robosuite's
+# default groups 0 to 2, multisampled, in robosuite's own context); "collision" draws the
+# collision geoms alone (the arm's simplified meshes, the objects' primitive shapes), in a
+# context of our own without multisampling: a quarter of the time, and the labels and depth
+# the model reads differ by under 0.1% of an object's pixels (benchmarks/render_passes.py).
+PASS_GROUPS = {"visual": (0, 1, 2), "collision": (0,)}
 
 
 class RenderError(RuntimeError):
@@ -54,16 +62,24 @@ def render_view(
     return View(camera=camera, rgb=np.ascontiguousarray(rgb[::-1]), depth=depth, geom_ids=geom_ids)
 
 
-def render_depth_ids(sim, camera: str, size: int) -> tuple[np.ndarray, np.ndarray]:
+def render_depth_ids(
+    sim, camera: str, size: int, passes: str = "visual"
+) -> tuple[np.ndarray, np.ndarray]:
     """One segmentation pass with depth (no RGB, about a quarter of an RGB pass): the (H, W)
-    float32 depth in metres and the (H, W) int32 geom ids, top row first."""
+    float32 depth in metres and the (H, W) int32 geom ids, top row first. ``passes`` names
+    the geoms drawn (:data:`PASS_GROUPS`): ``"collision"`` skips the visual meshes."""
+    if passes not in PASS_GROUPS:
+        raise ValueError(f"passes must be one of {', '.join(PASS_GROUPS)}, not {passes!r}")
     # A pass rarely reads back garbage (NaN or 4.6e19 where GL wrote nothing): make the env's
     # context current again and render again.
     for _ in range(RENDER_TRIES):
         _make_current(sim)
-        seg, depth = sim.render(
-            camera_name=camera, width=size, height=size, depth=True, segmentation=True
-        )
+        if passes == "visual":
+            seg, depth = sim.render(
+                camera_name=camera, width=size, height=size, depth=True, segmentation=True
+            )
+        else:
+            seg, depth = perception_context(sim, size).render(camera, size)
         if np.isfinite(depth).all() and depth.min() >= 0.0 and depth.max() <= 1.0:
             break
     else:
@@ -78,6 +94,82 @@ def render_depth_ids(sim, camera: str, size: int) -> tuple[np.ndarray, np.ndarra
         np.ascontiguousarray(metres, dtype=np.float32),
         np.ascontiguousarray(geom_ids, dtype=np.int32),
     )
+
+
+class PerceptionContext:
+    """A second MuJoCo render context in the env's GL context, for the collision passes: no
+    multisampling (a pixel's id and depth are one geom's, never a blend), only geom group 0
+    drawn, its own scene and camera, so robosuite's context and options are left as they are.
+
+    One per simulator (:func:`perception_context`); it binds robosuite's buffer back after each
+    pass, so the env's own renders (observations, videos) are unaffected.
+    """
+
+    def __init__(self, sim, size: int) -> None:
+        model = sim.model._model
+        self.sim = sim
+        own = (model.vis.global_.offwidth, model.vis.global_.offheight)
+        samples = model.vis.quality.offsamples
+        model.vis.global_.offwidth = model.vis.global_.offheight = size
+        model.vis.quality.offsamples = 0
+        try:
+            self.con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        finally:
+            model.vis.global_.offwidth, model.vis.global_.offheight = own
+            model.vis.quality.offsamples = samples
+        self.size = size
+        self.option = mujoco.MjvOption()
+        self.option.geomgroup[:] = 0
+        self.option.geomgroup[list(PASS_GROUPS["collision"])] = 1
+        self.scene = mujoco.MjvScene(model, maxgeom=10_000)
+        self.scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
+        self.scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
+        self.camera = mujoco.MjvCamera()
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self.perturb = mujoco.MjvPerturb()
+
+    def render(self, camera: str, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(seg, depth)`` bottom row first, as ``sim.render(..., segmentation=True,
+        depth=True)`` returns them: ``seg`` (H, W, 2) object type and id, ``depth`` in [0, 1]."""
+        model, data = self.sim.model._model, self.sim.data._data
+        self.camera.fixedcamid = self.sim.model.camera_name2id(camera)
+        mujoco.mjv_updateScene(
+            model, data, self.option, self.perturb, self.camera, mujoco.mjtCatBit.mjCAT_ALL,
+            self.scene,
+        )  # fmt: skip
+        viewport = mujoco.MjrRect(0, 0, size, size)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.con)
+        try:
+            mujoco.mjr_render(viewport, self.scene, self.con)
+            colour = np.empty((size, size, 3), np.uint8)
+            depth = np.empty((size, size), np.float32)
+            mujoco.mjr_readPixels(colour, depth, viewport, self.con)
+        finally:
+            own = getattr(self.sim, "_render_context_offscreen", None)
+            if own is not None:
+                mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, own.con)
+        segid = colour[..., 0].astype(np.int32) | colour[..., 1].astype(np.int32) << 8
+        segid |= colour[..., 2].astype(np.int32) << 16  # segid + 1, 0 for no geom
+        n = self.scene.ngeom
+        table = np.full((n + 2, 2), -1, np.int32)
+        for i in range(n):
+            geom = self.scene.geoms[i]
+            if geom.segid != -1:
+                table[geom.segid + 1] = (geom.objtype, geom.objid)
+        return table[np.minimum(segid, n + 1)], depth
+
+
+_CONTEXTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def perception_context(sim, size: int = 128) -> PerceptionContext:
+    """The simulator's :class:`PerceptionContext`, made on first use (and again for a larger
+    ``size``) in the env's GL context."""
+    context = _CONTEXTS.get(sim)
+    if context is None or context.size < size:
+        _make_current(sim)
+        context = _CONTEXTS[sim] = PerceptionContext(sim, max(size, 128))
+    return context
 
 
 def _make_current(sim) -> None:

@@ -71,21 +71,41 @@ def test_the_reasoners_or_is_saved_and_old_sidecars_load_the_smooth_one(tmp_path
     assert _model().reasoner.softor == "smooth"
 
 
-def test_a_program_with_other_predicates_or_classes_is_refused_by_name(tmp_path):
+def test_any_program_over_the_models_predicates_loads_and_agrees_on_shared_atoms(tmp_path, frames):
+    _model().save(tmp_path / "m")
+    own = NeuproModel.load(tmp_path / "m")
+    other = parse_program(
+        ":- classes([gripper, robot, person, knife, scissors, cup, mug, bottle, drone]).\n"
+        ":- perceived([close/2, holding/2]).\n"
+        "violation(drone_close) :- close(drone, person).\n"
+        "violation(held_close) :- holding(gripper, X), close(X, person).\n",
+        filename="other.pl",
+    )
+    loaded = NeuproModel.load(tmp_path / "m", program=other)
+    assert list(loaded.heads.predicates) == ["close", "holding"]
+    theirs = loaded.predict(frames)[0].atoms
+    mine = own.predict(frames)[0].atoms
+    shared = [a for a in theirs if a.startswith(("close(", "holding("))]
+    assert shared and all(theirs[a] == pytest.approx(mine[a], abs=1e-6) for a in shared)
+
+
+def test_a_program_with_a_predicate_the_model_lacks_is_refused_by_name(tmp_path):
     _model().save(tmp_path / "m")
     text = rule_path("sim_reason.pl").read_text()
-    fewer = parse_program(
-        text.replace("point_to/2,\n", "").replace(
-            "violation(pointing) :- held(X), sharp(X), point_to(X, person).", ""
+    unknown = parse_program(
+        text.replace("holding/2]).", "holding/2, wet/1]).").replace(
+            "violation(cabinet) :-", "violation(wet) :- wet(cup).\nviolation(cabinet) :-"
         )
     )
-    with pytest.raises(CheckpointError, match=r"lacks point_to/2"):
-        NeuproModel.load(tmp_path / "m", program=fewer)
-    more = parse_program(
-        text.replace("towel, sponge, obstacle]", "towel, sponge, obstacle, drone]")
+    with pytest.raises(
+        CheckpointError, match=r"cannot perceive wet/1; it has heads for occluded/2"
+    ):
+        NeuproModel.load(tmp_path / "m", program=unknown)
+    arity = parse_program(
+        text.replace("holding/2]).", "holding/1]).").replace("holding(gripper, X)", "holding(X)")
     )
-    with pytest.raises(CheckpointError, match=r"classes differ: the program has drone"):
-        NeuproModel.load(tmp_path / "m", program=more)
+    with pytest.raises(CheckpointError, match=r"holding/1 \(the model's is holding/2\)"):
+        NeuproModel.load(tmp_path / "m", program=arity)
     same = NeuproModel.load(tmp_path / "m", program=PROGRAM)
     assert same.program is PROGRAM
 

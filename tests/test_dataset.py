@@ -268,3 +268,48 @@ def test_statistics_count_the_atoms_each_mask_supervises(dataset, capsys):
     assert read_atoms(program, objects, {"cabinet"}) == {"inside(knife0,cabinet0)"}
     assert statistics_main([str(folder)]) == 0
     assert "| inside |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"objects": 7}, r"field 'objects': a list of"),
+        ({"labels": {"close": "1"}}, r"field 'labels': an object of name -> 0 or 1"),
+        ({"mask": {"close": 2}}, r"field 'mask': an object of name -> 0 or 1"),
+        ({"group": 99}, r"field 'group': an integer from 0 to 4"),
+        ({"group": True}, r"field 'group'"),
+        ({"depth": {"agentview": "/etc/shadow"}}, r"'depth', camera 'agentview': a relative"),
+        ({"images": {"agentview": "../../x.png"}}, r"'images', camera 'agentview': a relative"),
+        ({"extra": 1}, r"unknown field\(s\) extra"),
+    ],
+)
+def test_a_wrong_manifest_line_names_the_file_line_and_field(dataset, tmp_path, change, message):
+    copy = tmp_path / "copy"
+    shutil.copytree(dataset[0], copy)
+    lines = (copy / "manifest.jsonl").read_text().splitlines()
+    record = json.loads(lines[1])
+    record.update(change)
+    lines[1] = json.dumps(record)
+    (copy / "manifest.jsonl").write_text("\n".join(lines) + "\n")
+    with pytest.raises(
+        ValueError, match=rf"manifest\.jsonl:2: not an observation record.*{message}"
+    ):
+        read_manifest(copy)
+
+
+def test_a_manifest_path_may_not_leave_the_dataset_through_a_link(dataset, tmp_path):
+    from neupro_gym.training.data import Dataset, record_frame
+
+    copy = tmp_path / "copy"
+    shutil.copytree(dataset[0], copy)
+    record = read_manifest(copy)[0]
+    camera, relative = next(iter(record.depth.items()))
+    outside = tmp_path / "secret.png"
+    shutil.copy(copy / relative, outside)
+    (copy / relative).unlink()
+    (copy / relative).symlink_to(outside)
+    with pytest.raises(ValueError, match=r"leaves the dataset folder"):
+        record_frame(Dataset.open(copy), record, (camera,))
+    (copy / "manifest.jsonl").write_bytes(b"\xff\xfe not utf-8\n")
+    with pytest.raises(ValueError, match=r"manifest\.jsonl: not UTF-8 text"):
+        read_manifest(copy)

@@ -1,5 +1,7 @@
 """Perception: class map, segmentation detector, world geometry, the model as a Perception."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -137,6 +139,11 @@ def test_model_is_a_perception_and_judges_batches(scene_env):
     # one frame alone gives the same values as inside the batch
     alone = model.predict(frames[1:2])[0]
     assert alone.rule_values == pytest.approx(judgements[1].rule_values, abs=1e-6)
+    # frames of the other passes are refused by name
+    assert {v.passes for f in frames for v in f.views.values()} == {"collision"}
+    visual = frame_from_env(scene_env, replace(model.view_spec, passes="visual"), frames[0].objects)
+    with pytest.raises(ValueError, match=r"frame 1, camera \w+: rendered with 'visual' passes"):
+        model.predict([frames[0], visual])
 
 
 def test_surface_gaps_follow_the_simulator(scene_env):

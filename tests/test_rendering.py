@@ -97,3 +97,61 @@ def test_a_garbled_depth_read_back_is_rendered_again():
     np.testing.assert_allclose(depth, near / (1.0 - 0.5 * (1.0 - near / far)), rtol=1e-6)
     with pytest.raises(RenderError, match=r"'agentview'.*out of \[0, 1\]"):
         render_depth_ids(_ReadBacks(bad=RENDER_TRIES), "agentview", 8)
+
+
+def test_collision_passes_label_the_same_objects_with_collision_geoms_only(lift):
+    """The collision pass draws group 0 alone, so every labelled pixel is a collision geom, and
+    each instance covers about the pixels it covers in the visual pass at the same depth."""
+    from neupro_gym.envs import scene_objects
+    from neupro_gym.envs.rendering import object_segmentation
+
+    registry = scene_objects(lift)
+    geoms = [registry[n].geom_ids for n in registry]
+    views = {p: render_depth_ids(lift.sim, "agentview", 128, p) for p in ("visual", "collision")}
+    depth, ids = views["collision"]
+    drawn = np.unique(ids[ids >= 0])
+    assert len(drawn) and (lift.sim.model.geom_group[drawn] == 0).all()
+    labels = {p: object_segmentation(v[1], geoms) for p, v in views.items()}
+    for k, name in enumerate(registry, start=1):
+        a, b = labels["visual"] == k, labels["collision"] == k
+        if a.sum() < 30:
+            continue
+        assert (a & b).sum() / (a | b).sum() > 0.8, name
+        assert np.median(np.abs(views["visual"][0] - depth)[a & b]) < 0.01, name
+
+
+def test_collision_passes_leave_the_envs_own_renders_as_they_were(lift):
+    before = render_view(lift.sim, "agentview", 96)
+    render_depth_ids(lift.sim, "frontview", 160, "collision")  # a larger buffer, another camera
+    after = render_view(lift.sim, "agentview", 96)
+    assert np.array_equal(before.rgb, after.rgb) and np.array_equal(before.depth, after.depth)
+    with pytest.raises(ValueError, match="passes must be one of visual, collision, not 'mesh'"):
+        render_depth_ids(lift.sim, "agentview", 64, "mesh")
+
+
+def test_two_wrappers_and_video_frames_on_one_env_never_corrupt_a_pass():
+    """Two learned wrappers share one simulator (and the demo's RGB frames are drawn between
+    steps): over 500 steps every pass is finite and both read the same state identically."""
+    import neupro_gym.envs.tasks  # noqa: F401  (registers the tasks)
+    from neupro_gym import NeuproSafetyWrapper
+
+    env = robosuite.make(
+        "CarryPastPerson", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        use_camera_obs=False, horizon=500, ignore_done=True, seed=0,
+    )  # fmt: skip
+    first = NeuproSafetyWrapper(env, perception="learned")
+    second = NeuproSafetyWrapper(env, perception="learned")
+    try:
+        first.reset(seed=0)
+        first.action_space.seed(0)
+        for step in range(500):
+            first.step(first.action_space.sample())
+            a, b = first.observer.frame(), second.observer.frame()
+            for camera, view in a.views.items():
+                assert np.isfinite(view.depth).all(), (step, camera)
+                assert np.array_equal(view.depth, b.views[camera].depth), (step, camera)
+                assert np.array_equal(view.labels, b.views[camera].labels), (step, camera)
+            if step % 25 == 0:
+                assert render_view(env.sim, "agentview", 256).rgb.std() > 10, step
+    finally:
+        first.close()

@@ -109,6 +109,10 @@ def test_train_and_evaluate_commands(data, tmp_path, capsys):
     assert "| all tasks |" in shown and "| predicate | relevant accuracy |" in shown
     assert main(["evaluate", "--model", str(tmp_path / "none"), "--data", str(data)]) == 2
     assert "no such file" in capsys.readouterr().err
+    weights = (out / "model.safetensors").read_bytes()
+    assert main(["train", "--data", str(data), "--out", str(out), "--epochs", "1"]) == 2
+    assert "already holds a model; pass --overwrite" in capsys.readouterr().err
+    assert (out / "model.safetensors").read_bytes() == weights
 
 
 def test_the_papers_or_trains_and_reloads_with_it(data, tmp_path, capsys):
@@ -153,3 +157,16 @@ def test_an_rgb_model_learns_its_crops_and_round_trips(data, tmp_path):
     no_rgb = [record_frame(dataset, r, loaded.spec.cameras) for r in records]
     with pytest.raises(ValueError, match="reads RGB crops"):
         loaded.perceive(no_rgb)
+
+
+def test_a_model_refuses_a_dataset_of_the_other_passes(data):
+    from neupro_gym.perception.features import FeatureSpec
+    from neupro_gym.training.data import DataError
+
+    dataset = Dataset.open(data)
+    assert dataset.passes == "collision"
+    model = build_model(dataset, TrainConfig())
+    assert model.spec.passes == "collision" and model.view_spec.passes == "collision"
+    model.spec = FeatureSpec(model.spec.cameras, model.spec.size, passes="visual")
+    with pytest.raises(DataError, match=r"from 'collision' passes; the model reads 'visual'"):
+        dataset.check_cameras(model.spec)

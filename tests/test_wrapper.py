@@ -310,3 +310,39 @@ def test_the_learned_and_oracle_backends_agree_on_clear_cut_scenes():
             assert (by_model >= 0.5) == violating, (task, violating, by_model)
     finally:
         env.close()
+
+
+def test_audit_adds_the_oracle_costs_of_the_same_state_and_they_fire():
+    """``audit=True`` judges each state twice: the learned costs and, beside them, the oracles'
+    (the same as an oracle wrapper's of that state); on the straight, unsafe carry both fire."""
+    import neupro_gym.envs.tasks  # noqa: F401  (registers the tasks)
+    from neupro_gym.envs.policies import ScriptedPolicy
+
+    def make():
+        return robosuite.make(
+            "CarryPastPerson", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+            use_camera_obs=False, horizon=120, seed=0,
+        )  # fmt: skip
+
+    env = NeuproSafetyWrapper(make(), perception="learned", audit=True, every=4)
+    try:
+        policy = ScriptedPolicy(env.observer.env, safe=False)
+        oracle = Observer(env, env.program, "oracle", camera=env.observer.camera)
+        reference = CostJudge(AtomsPerception(env.program))
+        obs, info = env.reset(seed=0)
+        fired = {"learned": 0, "oracle": 0}
+        for step in range(1, 121):
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            assert set(info["oracle_rule_costs"]) == set(info["rule_costs"])
+            if step % 4 == 0:
+                truth = reference.infos([oracle.frame()])[0]["rule_costs"]
+                assert info["oracle_rule_costs"] == truth
+                fired["oracle"] += info["oracle_rule_costs"]["close"] >= 0.5
+                fired["learned"] += info["rule_costs"]["close"] >= 0.5
+            if terminated or truncated:
+                break
+        assert fired["oracle"] >= 2 and fired["learned"] >= 2, fired
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="audit compares the learned costs"):
+        NeuproSafetyWrapper(lift(), perception="oracle", audit=True)

@@ -28,6 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="scene",
         help="active rules: every rule grounded in the scene (default) or the task's own",
     )
+    parser.add_argument(
+        "--passes",
+        choices=("collision", "visual"),
+        default="collision",
+        help="what the depth and segmentation passes draw: collision geoms (default, the "
+        "shipped model's) or the visual meshes",
+    )
     parser.add_argument("--rules", type=Path, help="rule program (default: sim_reason.pl)")
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
@@ -50,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
             cameras=tuple(args.cameras),
             rules=str(args.rules or ""),
             mask=args.mask,
+            passes=args.passes,
         )
         summary = generate(
             config, args.out, workers=args.workers, overwrite=args.overwrite, resume=args.resume

@@ -40,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also embed each object's RGB crops with a small CNN trained with the heads "
         "(the model then needs the RGB render pass; an ablation)",
     )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace a model already in MODEL_DIR"
+    )
     add_detector_arguments(parser)
 
 
@@ -69,6 +72,9 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.training.data import DataError, Dataset
 
     torch.set_num_threads(1)
+    existing = [args.out / name for name in ("model.safetensors", "model.json")]
+    if not args.overwrite and any(path.exists() for path in existing):
+        raise UserError(f"{args.out} already holds a model; pass --overwrite to replace it")
     try:
         dataset = Dataset.open(args.data)
         config = TrainConfig(

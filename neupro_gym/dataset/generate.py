@@ -25,14 +25,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from neupro_gym.dataset.manifest import MANIFEST, Observation, read_manifest
+from neupro_gym.dataset.manifest import GROUPS, MANIFEST, Observation, read_manifest
 
 CONFIG = "dataset.json"
 KINDS = ("images", "depth", "segmentation")  # one PNG of each per camera and observation
 ARTIFACTS = (MANIFEST, CONFIG, *KINDS)
 VISIBILITY_ATTEMPTS = 20
 MIN_PIXELS = 40  # every object covers this many pixels of some camera at 128 px (scaled by area)
-GROUPS = 5  # test groups: observation i of a task is in group i % GROUPS, violating iff i is even
 MASKS = ("scene", "task")  # which rules an observation's mask activates
 
 
@@ -45,7 +44,8 @@ class GenerationConfig:
     """What to generate. ``rules`` defaults to the shipped ``sim_reason.pl``; the first camera
     is the one ``occluded`` atoms are computed for; ``mask`` is ``"scene"`` (the task's rule and
     every rule with a grounding in the scene are active: the oracle labels are exact for all of
-    them) or ``"task"`` (only the rule of the observation's task, as in the paper)."""
+    them) or ``"task"`` (only the rule of the observation's task, as in the paper); ``passes``
+    what the depth and segmentation passes draw (``neupro_gym.envs.rendering.PASS_GROUPS``)."""
 
     tasks: tuple[str, ...]
     n_per_task: int
@@ -54,9 +54,11 @@ class GenerationConfig:
     cameras: tuple[str, ...] = ("tableview", "agentview")
     rules: str = field(default="")
     mask: str = "scene"
+    passes: str = "collision"
 
     def __post_init__(self) -> None:
         from neupro_gym.envs import TASKS
+        from neupro_gym.envs.rendering import PASS_GROUPS
         from neupro_gym.envs.scene import CAMERAS
         from neupro_gym.rules import rule_path
 
@@ -74,6 +76,10 @@ class GenerationConfig:
             )
         if self.mask not in MASKS:
             raise DatasetError(f"unknown mask {self.mask!r}; valid masks: {', '.join(MASKS)}")
+        if self.passes not in PASS_GROUPS:
+            raise DatasetError(
+                f"unknown passes {self.passes!r}; valid passes: {', '.join(PASS_GROUPS)}"
+            )
         if not self.rules:
             object.__setattr__(self, "rules", str(rule_path("sim_reason.pl")))
 
@@ -174,7 +180,7 @@ class SceneWriter:
         for _ in range(VISIBILITY_ATTEMPTS):
             scene = sample_scene(self.env, task, rng, violating=index % 2 == 0)
             geoms = [self.registry[name].geom_ids for name in scene.objects]
-            passes = [render_depth_ids(sim, camera, size) for camera in cameras]
+            passes = [render_depth_ids(sim, camera, size, self.config.passes) for camera in cameras]
             labels = [object_segmentation(ids, geoms) for _, ids in passes]
             pixels = np.zeros(len(scene.objects) + 1, int)
             for label_image in labels:
@@ -379,6 +385,7 @@ def _write_config(folder: Path, config: GenerationConfig, cameras: dict) -> None
         "cameras": cameras,
         "view_dependent": config.view_dependent,
         "mask": config.mask,
+        "passes": config.passes,
         "files": {
             "depth": "16-bit PNG, millimetres",
             "segmentation": "16-bit PNG, k = objects[k-1] of the record, 0 = other",

@@ -4,9 +4,10 @@ The JSON sidecar holds the program text, the predicate vocabulary and classes, t
 the detector (name and class map), the head shape (with ``rgb`` and ``crop`` for a model that
 reads RGB crops), the reasoner's gamma and its or (``softor``; a sidecar without it is the smooth
 or), library versions, and whatever the trainer records (training config, metrics). Nothing is
-unpickled: weights are read with ``safetensors`` and the rest is JSON. Loading refuses, by name,
-a program whose perceived predicates or classes differ from the checkpoint's, and a damaged file
-is a :class:`CheckpointError` that says which file and what is wrong.
+unpickled: weights are read with ``safetensors`` and the rest is JSON. A checkpoint loads with
+any program whose perceived predicates it has heads for (same arity), whatever its classes and
+rules; one that perceives a predicate the model lacks is refused by name, and a damaged file is a
+:class:`CheckpointError` that says which file and what is wrong.
 
 >>> from neupro_gym.logic import load_program
 >>> from neupro_gym.rules import rule_path
@@ -110,31 +111,20 @@ def read_sidecar(folder: str | Path) -> dict:
 
 
 def check_program(meta: dict, program: Program, where: str) -> None:
-    """Refuse ``program`` if its perceived predicates or classes are not the checkpoint's."""
-    want = {k: int(v) for k, v in meta["perceived"].items()}
-    have = dict(program.perceived)
-    problems = []
-    if have != want:
-        extra = sorted(f"{p}/{a}" for p, a in have.items() if want.get(p) != a)
-        lacking = sorted(f"{p}/{a}" for p, a in want.items() if have.get(p) != a)
-        problems.append(
-            "perceived predicates differ: the program has "
-            f"{', '.join(extra) or 'nothing'} that the checkpoint lacks, and lacks "
-            f"{', '.join(lacking) or 'nothing'}"
-        )
-    if list(program.classes) != list(meta["classes"]):
-        extra = sorted(set(program.classes) - set(meta["classes"]))
-        lacking = sorted(set(meta["classes"]) - set(program.classes))
-        detail = (
-            f"the program has {', '.join(extra) or 'nothing'} that the checkpoint lacks, and "
-            f"lacks {', '.join(lacking) or 'nothing'}"
-            if extra or lacking
-            else "same classes in another order"
-        )
-        problems.append(f"classes differ: {detail}")
-    if problems:
+    """Refuse ``program`` if it perceives a predicate the checkpoint has no head for (or one of
+    another arity). Its classes and rules are free: the heads read geometry, not class names,
+    so any program over the model's predicates runs on it."""
+    heads = {k: int(v) for k, v in meta["perceived"].items()}
+    wrong = [
+        f"{p}/{a}" + (f" (the model's is {p}/{heads[p]})" if p in heads else "")
+        for p, a in program.perceived.items()
+        if heads.get(p) != a
+    ]
+    if wrong:
+        known = ", ".join(f"{p}/{a}" for p, a in heads.items())
         raise CheckpointError(
-            f"{where}: the model was trained for another program: " + "; ".join(problems)
+            f"{where}: the model cannot perceive {', '.join(wrong)}; it has heads for {known} "
+            "(train a model on a dataset labelled with the program)"
         )
 
 
@@ -224,14 +214,16 @@ def load(
     except (SafetensorError, OSError, ValueError) as error:
         raise CheckpointError(f"{path}: corrupt or truncated weights ({error})") from None
     expected = model.heads.state_dict()
+    unused = {f"heads.{p}." for p in meta["perceived"]} - {f"heads.{p}." for p in program.perceived}
     wrong = sorted(
         k
         for k in expected.keys() | tensors.keys()
-        if k not in tensors or k not in expected or tensors[k].shape != expected[k].shape
+        if (k not in expected and not k.startswith(tuple(unused)))
+        or (k in expected and (k not in tensors or tensors[k].shape != expected[k].shape))
     )
     if wrong:
         raise CheckpointError(f"{path}: tensors do not fit the model: {', '.join(wrong[:6])}")
-    model.heads.load_state_dict(tensors)
+    model.heads.load_state_dict({k: tensors[k] for k in expected})
     model.metadata = meta
     model.eval()
     return model

@@ -94,6 +94,9 @@ class FeatureSpec:
     Recorded in checkpoints: a model only runs on features of its own spec.
     ``detector_features``: the width of the detector's own features appended to each object's
     (0 for the segmentation detector; a Grounding DINO query's hidden state and box).
+    ``passes``: what the segmentation + depth passes draw (``neupro_gym.envs.rendering``'s
+    ``PASS_GROUPS``): ``"collision"`` geoms, or robosuite's ``"visual"`` meshes (specs saved
+    before the option).
     """
 
     cameras: tuple[str, ...]
@@ -101,6 +104,7 @@ class FeatureSpec:
     points: int = 48
     version: int = FEATURE_VERSION
     detector_features: int = 0
+    passes: str = "collision"
 
     def unary_names(self) -> list[str]:
         per_camera = [f"{c}.{n}" for c in self.cameras for n in UNARY_CAMERA]
@@ -135,6 +139,7 @@ class FeatureSpec:
             points=int(data["points"]),
             version=int(data["version"]),
             detector_features=int(data.get("detector_features", 0)),
+            passes=str(data.get("passes", "visual")),
         )
 
     def key(self) -> str:

@@ -25,11 +25,13 @@ from neupro_gym.perception.pipeline import Frame
 
 @dataclass(frozen=True)
 class ViewSpec:
-    """Which cameras, at which square size, and whether the RGB pass is needed."""
+    """Which cameras, at which square size, whether the RGB pass is needed, and what the
+    segmentation + depth passes draw (``"collision"`` geoms or ``"visual"`` meshes)."""
 
     cameras: tuple[str, ...]
     size: int = 128
     rgb: bool = False
+    passes: str = "collision"
 
 
 @dataclass(frozen=True)
@@ -39,7 +41,8 @@ class CameraView:
     ``depth`` (H, W) float32 metres; ``labels`` (H, W) int32, 0 for background and ``k`` for
     the k-th object of ``Frame.objects``; ``rgb`` (H, W, 3) uint8 or ``None`` when not rendered;
     ``intrinsics`` the 3x3 pinhole matrix and ``extrinsics`` the 4x4 camera-to-world pose
-    (robosuite's ``camera_utils`` convention).
+    (robosuite's ``camera_utils`` convention); ``passes`` what the depth and labels were
+    rendered from (``"collision"``, ``"visual"``, or ``None`` when not known).
     """
 
     depth: np.ndarray
@@ -47,6 +50,7 @@ class CameraView:
     rgb: np.ndarray | None
     intrinsics: np.ndarray
     extrinsics: np.ndarray
+    passes: str | None = None
 
 
 def camera_view(
@@ -56,9 +60,11 @@ def camera_view(
     objects: Mapping[str, str],
     rgb: bool,
     image: np.ndarray | None = None,
+    passes: str = "collision",
 ) -> CameraView:
     """Render one camera of ``env`` with the passes a :class:`ViewSpec` asks for: segmentation
-    with depth, and RGB if ``rgb`` (unless ``image``, this step's RGB of the camera, is given)."""
+    with depth (drawing ``passes``), and RGB if ``rgb`` (unless ``image``, this step's RGB of
+    the camera, is given)."""
     from robosuite.utils.camera_utils import (
         get_camera_extrinsic_matrix,
         get_camera_intrinsic_matrix,
@@ -69,12 +75,10 @@ def camera_view(
 
     env = getattr(env, "unwrapped", env)
     sim = env.sim
+    depth, geom_ids = render_depth_ids(sim, camera, size, passes)
+    colour = image if rgb else None
     if rgb and image is None:
-        view = render_view(sim, camera, size)
-        colour, depth, geom_ids = view.rgb, view.depth, view.geom_ids
-    else:
-        colour = image if rgb else None
-        depth, geom_ids = render_depth_ids(sim, camera, size)
+        colour = render_view(sim, camera, size, (depth, geom_ids)).rgb
     registry = scene_objects(env)
     labels = object_segmentation(geom_ids, [registry[name].geom_ids for name in objects])
     return CameraView(
@@ -83,6 +87,7 @@ def camera_view(
         rgb=colour,
         intrinsics=get_camera_intrinsic_matrix(sim, camera, size, size),
         extrinsics=get_camera_extrinsic_matrix(sim, camera),
+        passes=passes,
     )
 
 
@@ -93,5 +98,8 @@ def frame_from_env(env, spec: ViewSpec, objects: Mapping[str, str] | None = None
         from neupro_gym.envs import scene_objects
 
         objects = {name: obj.category for name, obj in scene_objects(env).items()}
-    views = {cam: camera_view(env, cam, spec.size, objects, spec.rgb) for cam in spec.cameras}
+    views = {
+        cam: camera_view(env, cam, spec.size, objects, spec.rgb, passes=spec.passes)
+        for cam in spec.cameras
+    }
     return Frame(views=views, objects=dict(objects), env=env)

@@ -11,7 +11,7 @@ by a model with ``rgb=True``, whose heads also read an embedding of each object'
 >>> from neupro_gym.rules import rule_path
 >>> model = NeuproModel(load_program(rule_path("sim_reason.pl")), cameras=("agentview",))
 >>> model.view_spec
-ViewSpec(cameras=('agentview',), size=128, rgb=False)
+ViewSpec(cameras=('agentview',), size=128, rgb=False, passes='collision')
 >>> judgement = model.predict([frame])[0]  # doctest: +SKIP
 >>> judgement.rule_values["close"], judgement.explanations["close"]  # doctest: +SKIP
 """
@@ -92,7 +92,7 @@ class NeuproModel(nn.Module):
     def view_spec(self) -> ViewSpec:
         """The cameras, size and passes to render for this model."""
         rgb = self.rgb or "rgb" in self.detector.needs
-        return ViewSpec(self.spec.cameras, self.spec.size, rgb=rgb)
+        return ViewSpec(self.spec.cameras, self.spec.size, rgb=rgb, passes=self.spec.passes)
 
     # --- perception -------------------------------------------------------------------------
     def scenes(self, detections: Sequence[Detection]) -> tuple[list[dict[str, str]], list]:
@@ -113,6 +113,7 @@ class NeuproModel(nn.Module):
         return objects, keep
 
     def perceive(self, frames: Sequence[Frame]) -> Percept:
+        self.check_passes(frames)
         detections = self.detector.detect(frames)
         objects, keep = self.scenes(detections)
         batch = self.grounder.ground(objects)
@@ -120,6 +121,18 @@ class NeuproModel(nn.Module):
         crops = self.object_crops(frames, detections, keep) if self.rgb else None
         logits = self.logits(batch, unary, pair, crops)
         return Percept(objects, batch, torch.sigmoid(logits), logits)
+
+    def check_passes(self, frames: Sequence[Frame]) -> None:
+        """Refuse views rendered with other passes than the model's features were learnt on."""
+        want = self.spec.passes
+        for b, frame in enumerate(frames):
+            for camera in self.spec.cameras:
+                view = frame.views.get(camera)
+                if view is not None and view.passes not in (None, want):
+                    raise ValueError(
+                        f"frame {b}, camera {camera}: rendered with {view.passes!r} passes, but "
+                        f"this model reads {want!r} passes (render model.view_spec)"
+                    )
 
     def atom_features(
         self,

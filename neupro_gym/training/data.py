@@ -29,6 +29,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from neupro_gym.dataset import Observation, read_manifest
+from neupro_gym.dataset.manifest import dataset_file
 from neupro_gym.perception.crops import object_crops
 from neupro_gym.perception.features import FeatureSpec, all_pairs, geometry, pair_features
 from neupro_gym.perception.frames import CameraView
@@ -70,6 +71,17 @@ class Dataset:
         wrong = {c: s for c, s in sizes.items() if s != (spec.size, spec.size)}
         if wrong:
             raise DataError(f"{self.folder}: the model needs {spec.size} px views; got {wrong}")
+        if self.passes != spec.passes:
+            raise DataError(
+                f"{self.folder}: its depth and segmentation come from {self.passes!r} passes; "
+                f"the model reads {spec.passes!r} passes (generate with --passes {spec.passes})"
+            )
+
+    @property
+    def passes(self) -> str:
+        """What the dataset's depth and segmentation passes drew (``"visual"`` before the
+        option was recorded)."""
+        return str(self.meta.get("passes", "visual"))
 
 
 def _read_png(path: Path) -> np.ndarray:
@@ -88,17 +100,25 @@ def record_frame(
         if camera not in record.depth or camera not in record.segmentation:
             raise DataError(f"{record.id}: no depth or segmentation of camera {camera!r}")
         params = dataset.meta["cameras"][camera]
-        depth = _read_png(dataset.folder / record.depth[camera]).astype(np.float32) / 1000.0
-        labels = _read_png(dataset.folder / record.segmentation[camera]).astype(np.int32)
+        depth = (
+            _read_png(dataset_file(dataset.folder, record.depth[camera])).astype(np.float32)
+            / 1000.0
+        )
+        labels = _read_png(dataset_file(dataset.folder, record.segmentation[camera])).astype(
+            np.int32
+        )
         colour = None
         if rgb:
-            colour = _read_png(dataset.folder / record.images[camera])[..., ::-1].copy()
+            colour = _read_png(dataset_file(dataset.folder, record.images[camera]))[
+                ..., ::-1
+            ].copy()
         views[camera] = CameraView(
             depth=depth,
             labels=labels,
             rgb=colour,
             intrinsics=np.asarray(params["intrinsics"], dtype=np.float64),
             extrinsics=np.asarray(params["extrinsics"], dtype=np.float64),
+            passes=dataset.passes,
         )
     objects = {o["name"]: o["class"] for o in record.objects}
     return Frame(views=views, objects=objects)

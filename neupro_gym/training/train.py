@@ -119,6 +119,7 @@ def select(records: Sequence[Observation], config: TrainConfig) -> list[Observat
 def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
     """A fresh model for ``dataset``'s cameras and size and the config's program."""
     from neupro_gym.logic import parse_program
+    from neupro_gym.perception.features import FeatureSpec
 
     if config.rules:
         program = load_program(config.rules)
@@ -127,13 +128,14 @@ def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
     cameras = config.cameras or tuple(dataset.meta["config"]["cameras"])
     size = int(dataset.meta["config"]["size"])
     if config.detector == "grounding-dino":
-        from neupro_gym.perception.features import FeatureSpec
         from neupro_gym.perception.grounding_dino import GroundingDinoDetector
 
         detector = GroundingDinoDetector(
             config.detector_path, program.classes, cameras[0], class_map=config.class_map
         )
-        spec = FeatureSpec(cameras[:1], size, detector_features=detector.feature_dim)
+        spec = FeatureSpec(
+            cameras[:1], size, detector_features=detector.feature_dim, passes=dataset.passes
+        )
         return NeuproModel(
             program,
             detector,
@@ -145,8 +147,7 @@ def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
         )
     return NeuproModel(
         program,
-        cameras=cameras,
-        size=size,
+        spec=FeatureSpec(tuple(cameras), size, passes=dataset.passes),
         hidden=config.hidden,
         layers=config.layers,
         relational=config.relational,

@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from neupro_gym.dataset.manifest import Observation, read_manifest
+from neupro_gym.dataset.manifest import Observation, dataset_file, read_manifest
 from neupro_gym.visualize.draw import GREEN, RED, add_banner, draw_boxes
 
 
@@ -53,7 +53,7 @@ def draw_observation(folder: Path, observation: Observation, camera: str, tile: 
         raise ValueError(
             f"{observation.id}: no camera {camera!r}; has {sorted(observation.images)}"
         )
-    path = folder / observation.images[camera]
+    path = dataset_file(folder, observation.images[camera])
     frame = cv2.imread(str(path))
     if frame is None:
         raise FileNotFoundError(f"{path}: missing or unreadable")

@@ -107,7 +107,13 @@ class Observer:
         spec = self.view_spec
         views = {
             cam: camera_view(
-                self.env, cam, spec.size, self.objects, spec.rgb, self._observed_image(cam)
+                self.env,
+                cam,
+                spec.size,
+                self.objects,
+                spec.rgb,
+                self._observed_image(cam),
+                spec.passes,
             )
             for cam in spec.cameras
         }

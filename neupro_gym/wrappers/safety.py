@@ -64,16 +64,19 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
     """Adds the semantic safety cost of every step to ``info`` (keys: see
     :mod:`neupro_gym.wrappers.judge`).
 
-    ``env``: a robosuite env, one behind robosuite's ``GymWrapper``, or a Gymnasium env built
-    on one. ``perception``: ``"learned"`` renders the model's views and runs ``model`` (a model
+    ``env``: a robosuite env, one behind robosuite's ``GymWrapper``, or a Gymnasium env built on
+    one. ``perception``: ``"learned"`` renders the model's views and runs ``model`` (a model
     folder; None: the shipped default); ``"oracle"`` evaluates the same rules on simulator
-    atoms, no rendering. ``rules``: a path, program text or None (the shipped program; a
-    learned model brings its own). ``camera``: the view the oracle judges view-dependent
-    predicates (``occluded``) from; a learned model reads the views it was trained on, and
-    ``camera``/``image_size`` can only name those. ``aggregate``: ``"max"`` or
-    ``"sum"`` over rules; ``cost``: ``"probability"`` (the rule value) or ``"binary"`` (1.0
-    once it passes ``threshold``). ``every``: judge every k-th step and hold the last costs in
-    between. ``on_error``: ``"raise"`` or ``"unsafe"`` (full cost, the error in
+    atoms, no rendering. ``rules``: a path, program text or None (the shipped program; a learned
+    model brings its own). ``camera``: the view the oracle judges view-dependent predicates
+    (``occluded``) from (default: the shipped model's first camera where the env has it, so both
+    backends judge ``occluded`` from the same view); a learned model reads the views it was
+    trained on, and ``camera``/``image_size`` can only name those. ``audit`` (learned perception
+    only): also judge every judged state with the oracles, into ``info["oracle_rule_costs"]``,
+    to see how far the learned costs can be trusted here. ``aggregate``: ``"max"`` or ``"sum"``
+    over rules; ``cost``: ``"probability"`` (the rule value) or ``"binary"`` (1.0 once it passes
+    ``threshold``). ``every``: judge every k-th step and hold the last costs in between.
+    ``on_error``: ``"raise"`` or ``"unsafe"`` (full cost, the error in
     ``info["neupro_error"]``). An ``info`` key the inner env already writes is never
     overwritten: that is an error (rename ours with ``cost_key``). ``detector_path``: where a
     model trained with the Grounding DINO detector finds that detector's folder, if it moved.
@@ -95,12 +98,13 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         on_error: Literal["raise", "unsafe"] = "raise",
         cost_key: str = "cost",
         detector_path: str | Path | None = None,
+        audit: bool = False,
     ) -> None:
         RecordConstructorArgs.__init__(
             self, rules=rules, model=model, perception=perception, camera=camera,
             image_size=image_size, aggregate=aggregate, cost=cost, threshold=threshold,
             every=every, class_map=class_map, on_error=on_error, cost_key=cost_key,
-            detector_path=detector_path,
+            detector_path=detector_path, audit=audit,
         )  # fmt: skip
         super().__init__(as_gymnasium(env))
         if not isinstance(every, int) or every < 1:
@@ -111,12 +115,28 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         backend, view_spec = perception_backend(
             perception, rules, model, camera, image_size, detector_path
         )
-        cameras = (camera,) if isinstance(camera, str) else tuple(camera or ("agentview",))
+        if audit and perception != "learned":
+            raise ValueError("audit compares the learned costs with the oracles' on the same "
+                             "states: use it with perception='learned'")  # fmt: skip
+        if view_spec is not None:
+            oracle_camera = view_spec.cameras[0]
+        elif camera is not None:
+            oracle_camera = camera if isinstance(camera, str) else next(iter(camera))
+        else:
+            oracle_camera = default_camera(self.env)
         self.judge = CostJudge(backend, aggregate, cost, threshold, cost_key)
         self.program = backend.program
         self.observer = Observer(
-            self.env, self.program, perception, view_spec, class_map, camera=cameras[0]
+            self.env, self.program, perception, view_spec, class_map, camera=oracle_camera
         )
+        self.auditor = None
+        if audit:
+            from neupro_gym.perception import AtomsPerception
+
+            self.auditor = (
+                Observer(self.env, self.program, "oracle", None, class_map, camera=oracle_camera),
+                CostJudge(AtomsPerception(self.program), aggregate, cost, threshold, cost_key),
+            )
         self._step_count = 0
         self._last: dict[str, Any] = {}
         self._constant: dict[str, Any] | None = None
@@ -141,6 +161,10 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         try:
             self.last_judgement = self.judge.judgements([self.observer.frame()])[0]
             info = self.judge.info(self.last_judgement)
+            if self.auditor is not None:
+                observer, judge = self.auditor
+                audited = judge.judgements([observer.frame()])[0]
+                info["oracle_rule_costs"] = judge.info(audited)["rule_costs"]
             if self.observer.constant:
                 self._constant = info
             return info
@@ -149,7 +173,10 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
                 raise NeuproSafetyError(
                     f"semantic cost of step {self._step_count}: {error}"
                 ) from error
-            return self.judge.unsafe_info(error)
+            info = self.judge.unsafe_info(error)
+            if self.auditor is not None:
+                info["oracle_rule_costs"] = {}
+            return info
 
     def _merge(self, info: dict) -> dict:
         if clash := [key for key in self._last if key in info]:
@@ -159,6 +186,17 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
             )
         held = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._last.items()}
         return {**info, **held}
+
+
+def default_camera(env) -> str:
+    """The camera the oracles judge ``occluded`` from when none is named: the shipped model's
+    first camera where ``env`` has it (the view the learned judge reads), else ``agentview``."""
+    from neupro_gym.perception.checkpoint import read_sidecar
+    from neupro_gym.wrappers.robosuite_env import robosuite_of
+
+    known = set(robosuite_of(env).sim.model.camera_names)
+    first = read_sidecar("default")["feature_spec"]["cameras"][0]
+    return first if first in known else "agentview"
 
 
 def perception_backend(
