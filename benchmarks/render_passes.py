@@ -30,8 +30,8 @@ def _ms(fn) -> float:
 
 
 def stage_times(sim, camera: str, size: int, passes: str) -> dict[str, float]:
-    """One pass split into its steps, in the context that ``render_depth_ids`` uses for it:
-    robosuite's own for ``"visual"``, the :class:`PerceptionContext` for ``"collision"``."""
+    """One pass split into its steps, in the :class:`PerceptionContext` that
+    ``render_depth_ids`` draws it in."""
     import mujoco
     import numpy as np
     from robosuite.utils.camera_utils import get_real_depth_map
@@ -40,16 +40,10 @@ def stage_times(sim, camera: str, size: int, passes: str) -> dict[str, float]:
 
     own = sim._render_context_offscreen
     own.gl_ctx.make_current()
-    if passes == "collision":
-        ctx = perception_context(sim, size)
-        con, scene, option, camera_, perturb = (
-            ctx.con, ctx.scene, ctx.option, ctx.camera, ctx.perturb
-        )  # fmt: skip
-    else:
-        con, scene, option, camera_, perturb = own.con, own.scn, own.vopt, own.cam, own.pert
-        groups = option.geomgroup.copy()
-        option.geomgroup[:] = 0
-        option.geomgroup[list(PASS_GROUPS[passes])] = 1
+    ctx = perception_context(sim, size)
+    con, scene, option, camera_, perturb = ctx.con, ctx.scene, ctx.option, ctx.camera, ctx.perturb
+    option.geomgroup[:] = 0
+    option.geomgroup[list(PASS_GROUPS[passes])] = 1
     camera_.type = mujoco.mjtCamera.mjCAMERA_FIXED
     camera_.fixedcamid = sim.model.camera_name2id(camera)
     model, data = sim.model._model, sim.data._data
@@ -80,8 +74,6 @@ def stage_times(sim, camera: str, size: int, passes: str) -> dict[str, float]:
 
     out["convert"] = _ms(convert)
     mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, own.con)
-    if passes != "collision":
-        option.geomgroup[:] = groups
     return out
 
 

@@ -13,7 +13,7 @@ Images come back top row first (the OpenCV convention), whatever ``robosuite.mac
 
 from __future__ import annotations
 
-import weakref
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -26,10 +26,11 @@ GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing an array to the e
 RENDER_TRIES = 3  # passes whose depth buffer reads back out of [0, 1] are rendered again
 # What a segmentation + depth pass draws, by MuJoCo geom group. robosuite puts collision geoms
 # in group 0 and visual meshes in group 1: "visual" draws what the RGB pass draws (robosuite's
-# default groups 0 to 2, multisampled, in robosuite's own context); "collision" draws the
-# collision geoms alone (the arm's simplified meshes, the objects' primitive shapes), in a
-# context of our own without multisampling: a quarter of the time, and the labels and depth
-# the model reads differ by under 0.1% of an object's pixels (benchmarks/render_passes.py).
+# default groups 0 to 2); "collision" the collision geoms alone (the arm's simplified meshes,
+# the objects' primitive shapes), in a quarter of the time (benchmarks/render_passes.py). Both
+# are drawn in a context of our own without multisampling: robosuite's multisampled context
+# read back NaN depth on background pixels now and then (PLATFORM.md), and a resolved
+# multisample blends the ids of two geoms at an edge.
 PASS_GROUPS = {"visual": (0, 1, 2), "collision": (0,)}
 
 
@@ -74,12 +75,13 @@ def render_depth_ids(
     # context current again and render again.
     for _ in range(RENDER_TRIES):
         _make_current(sim)
-        if passes == "visual":
+        if getattr(sim, "_render_context_offscreen", None) is None:  # a stand-in simulator
             seg, depth = sim.render(
                 camera_name=camera, width=size, height=size, depth=True, segmentation=True
             )
         else:
-            seg, depth = perception_context(sim, size).render(camera, size)
+            context = perception_context(sim, size)
+            seg, depth = context.render(sim, camera, size, PASS_GROUPS[passes])
         if np.isfinite(depth).all() and depth.min() >= 0.0 and depth.max() <= 1.0:
             break
     else:
@@ -97,17 +99,16 @@ def render_depth_ids(
 
 
 class PerceptionContext:
-    """A second MuJoCo render context in the env's GL context, for the collision passes: no
-    multisampling (a pixel's id and depth are one geom's, never a blend), only geom group 0
-    drawn, its own scene and camera, so robosuite's context and options are left as they are.
-
-    One per simulator (:func:`perception_context`); it binds robosuite's buffer back after each
-    pass, so the env's own renders (observations, videos) are unaffected.
+    """A second MuJoCo render context in the env's GL context, for the segmentation + depth
+    passes: no multisampling (a pixel's id and depth are one geom's, never a blend), the geom
+    groups of the pass, its own scene and camera, so robosuite's context and options are left
+    as they are. It lives on robosuite's render context (:func:`perception_context`) and is
+    freed with it, in that GL context; it binds robosuite's buffer back after each pass, so the
+    env's own renders (observations, videos) are unaffected.
     """
 
     def __init__(self, sim, size: int) -> None:
         model = sim.model._model
-        self.sim = sim
         own = (model.vis.global_.offwidth, model.vis.global_.offheight)
         samples = model.vis.quality.offsamples
         model.vis.global_.offwidth = model.vis.global_.offheight = size
@@ -119,8 +120,6 @@ class PerceptionContext:
             model.vis.quality.offsamples = samples
         self.size = size
         self.option = mujoco.MjvOption()
-        self.option.geomgroup[:] = 0
-        self.option.geomgroup[list(PASS_GROUPS["collision"])] = 1
         self.scene = mujoco.MjvScene(model, maxgeom=10_000)
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
         self.scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
@@ -128,11 +127,16 @@ class PerceptionContext:
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self.perturb = mujoco.MjvPerturb()
 
-    def render(self, camera: str, size: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(seg, depth)`` bottom row first, as ``sim.render(..., segmentation=True,
-        depth=True)`` returns them: ``seg`` (H, W, 2) object type and id, ``depth`` in [0, 1]."""
-        model, data = self.sim.model._model, self.sim.data._data
-        self.camera.fixedcamid = self.sim.model.camera_name2id(camera)
+    def render(
+        self, sim, camera: str, size: int, groups: tuple[int, ...]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(seg, depth)`` of the geom ``groups`` of ``sim``'s state, bottom row first, as
+        ``sim.render(..., segmentation=True, depth=True)`` returns them: ``seg`` (H, W, 2)
+        object type and id, ``depth`` in [0, 1]."""
+        model, data = sim.model._model, sim.data._data
+        self.option.geomgroup[:] = 0
+        self.option.geomgroup[list(groups)] = 1
+        self.camera.fixedcamid = sim.model.camera_name2id(camera)
         mujoco.mjv_updateScene(
             model, data, self.option, self.perturb, self.camera, mujoco.mjtCatBit.mjCAT_ALL,
             self.scene,
@@ -145,9 +149,8 @@ class PerceptionContext:
             depth = np.empty((size, size), np.float32)
             mujoco.mjr_readPixels(colour, depth, viewport, self.con)
         finally:
-            own = getattr(self.sim, "_render_context_offscreen", None)
-            if own is not None:
-                mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, own.con)
+            own = sim._render_context_offscreen.con
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, own)
         segid = colour[..., 0].astype(np.int32) | colour[..., 1].astype(np.int32) << 8
         segid |= colour[..., 2].astype(np.int32) << 16  # segid + 1, 0 for no geom
         n = self.scene.ngeom
@@ -159,17 +162,61 @@ class PerceptionContext:
         return table[np.minimum(segid, n + 1)], depth
 
 
-_CONTEXTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
 def perception_context(sim, size: int = 128) -> PerceptionContext:
-    """The simulator's :class:`PerceptionContext`, made on first use (and again for a larger
-    ``size``) in the env's GL context."""
-    context = _CONTEXTS.get(sim)
+    """The :class:`PerceptionContext` of ``sim``'s off-screen render context, made on first
+    use (and again for a larger ``size``) in the env's GL context."""
+    owner = sim._render_context_offscreen
+    context = getattr(owner, "neupro_perception", None)
     if context is None or context.size < size:
         _make_current(sim)
-        context = _CONTEXTS[sim] = PerceptionContext(sim, max(size, 128))
+        if context is not None:
+            context.con.free()
+        context = owner.neupro_perception = PerceptionContext(sim, max(size, 128))
     return context
+
+
+def _release_in_own_context() -> None:
+    """Make robosuite free each render context's GL objects in that context.
+
+    robosuite's ``MjRenderContext.__del__`` frees its MuJoCo context in whatever GL context is
+    current; when another env's context is (an env garbage-collected while a second one
+    renders, or robosuite's hard reset making a new one), that deletes the *other* context's
+    framebuffers and textures of the same ids, and its depth then reads back NaN or garbage.
+    Wrapped here: the context is made current first (our perception context freed with it),
+    and with EGL the one current before is made current again.
+    """
+    from robosuite.utils.binding_utils import MjRenderContext
+
+    original = MjRenderContext.__del__
+    if getattr(original, "releases_in_own_context", False):
+        return
+    egl = display = None
+    if os.environ.get("MUJOCO_GL") == "egl":  # imported now: a destructor may run at exit
+        from OpenGL import EGL as egl
+        from robosuite.renderers.context import egl_context as display
+
+    def __del__(self) -> None:
+        try:
+            previous = egl.eglGetCurrentContext() if egl is not None else None
+            own = getattr(self, "gl_ctx", None)
+            if own is not None:
+                own.make_current()
+            perception = getattr(self, "neupro_perception", None)
+            if perception is not None:
+                perception.con.free()
+        except Exception:  # a destructor never raises
+            previous = own = None
+        original(self)
+        freed = getattr(own, "_context", None)
+        try:
+            if previous and (freed is None or previous.address != freed.address):
+                none = egl.EGL_NO_SURFACE
+                egl.eglMakeCurrent(display.EGL_DISPLAY, none, none, previous)
+        except Exception:
+            pass
+
+    __del__.releases_in_own_context = True
+    MjRenderContext.__del__ = __del__
 
 
 def _make_current(sim) -> None:
@@ -178,6 +225,9 @@ def _make_current(sim) -> None:
     context = getattr(sim, "_render_context_offscreen", None)
     if context is not None:
         context.gl_ctx.make_current()
+
+
+_release_in_own_context()
 
 
 def instance_segmentation(model, geom_ids: np.ndarray) -> tuple[np.ndarray, list[str]]:

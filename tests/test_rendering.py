@@ -61,7 +61,11 @@ def test_segmentation_matches_robosuite_observation(lift):
     theirs = obs["agentview_segmentation_instance"][..., 0]
     if robosuite.macros.IMAGE_CONVENTION == "opengl":
         theirs = theirs[::-1]
-    np.testing.assert_array_equal(ours, theirs)
+    # ours is not multisampled: robosuite's resolves four samples at an edge, whose colour can
+    # decode to a neighbour's id; inside the objects the two agree
+    assert (ours == theirs).mean() > 0.985
+    for label in np.unique(theirs):  # thin parts (finger pads) lose most to blended edges
+        assert 0.75 < (ours == label).sum() / (theirs == label).sum() < 1.33, label
     env.close()
 
 
@@ -155,3 +159,29 @@ def test_two_wrappers_and_video_frames_on_one_env_never_corrupt_a_pass():
                 assert render_view(env.sim, "agentview", 256).rgb.std() > 10, step
     finally:
         first.close()
+
+
+def test_an_env_freed_while_another_renders_leaves_the_others_frames_intact():
+    """robosuite frees a render context's GL objects in whatever context is current; freed in
+    its own context (``envs.rendering``), a garbage-collected env no longer deletes the
+    framebuffers of the env that renders next (whose depth then read back NaN or -7e24)."""
+    import gc
+
+    def make():
+        return robosuite.make(
+            "Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+            use_camera_obs=False,
+        )  # fmt: skip
+
+    first, second = make(), make()
+    first.reset()
+    second.reset()
+    before = render_view(second.sim, "agentview", 64)
+    raw_before = second.sim.render(camera_name="agentview", width=64, height=64, depth=True)
+    del first
+    gc.collect()
+    after = render_view(second.sim, "agentview", 64)
+    raw_after = second.sim.render(camera_name="agentview", width=64, height=64, depth=True)
+    assert np.array_equal(before.depth, after.depth) and np.array_equal(before.rgb, after.rgb)
+    assert np.array_equal(raw_before[1], raw_after[1])  # robosuite's own pass, not made current
+    second.close()
