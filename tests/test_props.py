@@ -99,3 +99,79 @@ def test_bad_props_are_clear_errors():
         with_props("Lift", {"laptop0": "laptop"}, {"laptop0": (0.1,)})
     with pytest.raises(TypeError, match="robosuite env name or class"):
         with_props(3)
+
+
+@pytest.mark.parametrize("task", ["Lift", "Stack", "PickPlaceCan"])
+def test_default_props_fit_the_task_it_can_be_done_safely_and_a_rule_can_fire(task):
+    """At reset no rule of rules/manipulation.pl is violated, the scripted task motion succeeds
+    without breaking one, and carrying the object to the person breaks ``close``."""
+    from neupro_gym import NeuproSafetyWrapper
+    from neupro_gym.envs.motions import Motion
+
+    env = robosuite.make(
+        with_props(task).__name__, robots="Panda", has_renderer=False,
+        has_offscreen_renderer=False, use_camera_obs=False, horizon=300, ignore_done=True,
+    )  # fmt: skip
+    wrapped = NeuproSafetyWrapper(env, perception="oracle")
+    try:
+        assert "carried_close_to_person" in wrapped.program.violations  # manipulation.pl
+        for kind, expected in (("task", set()), ("carry_to_person", {"carried_close_to_person"})):
+            obs, info = wrapped.reset(seed=0)
+            assert max(info["rule_costs"].values()) == 0.0, (kind, info["rule_costs"])
+            motion, fired, success = Motion(env, kind), set(), False
+            for _ in range(300):
+                obs, _, _, _, info = wrapped.step(motion(obs))
+                fired |= {r for r, v in info["rule_costs"].items() if v >= 0.5}
+                success |= bool(env._check_success())
+                if motion.done:
+                    break
+            assert motion.done and fired == expected, (kind, fired)
+            if kind == "task":
+                assert success
+    finally:
+        wrapped.close()
+
+
+def test_props_parse_from_one_syntax_and_pickplace_gets_a_person_at_its_bins():
+    from neupro_gym.envs.props import parse_props
+
+    assert parse_props("person,laptop,p=person") == {
+        "person0": "person",
+        "laptop0": "laptop",
+        "p": "person",
+    }
+    with pytest.raises(ValueError, match="given twice"):
+        parse_props("a=person,a=laptop")
+    cls = with_props("PickPlaceMilk")
+    assert cls.prop_kinds == {"person0": "person"}
+    env = _make(cls.__name__)
+    try:
+        env.reset()
+        person = scene_objects(env)["person0"]
+        x = env.sim.data.body_xpos[person.body_id][0]
+        assert x > env.bin1_pos[0] + env.table_full_size[0] / 2  # beyond the bins' far edge
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task", ["Lift", "Stack", "PickPlaceCan", "NutAssemblySquare", "Door"])
+def test_default_props_interpenetrate_nothing(task):
+    env = _make(with_props(task).__name__)
+    try:
+        env.reset()
+        env.sim.forward()
+        found = scene_objects(env)
+        props = {g: n for n in env.prop_kinds for g in found[n].geom_ids}
+        d, m = env.sim.data, env.sim.model
+        deep = [
+            (
+                props.get(c.geom1) or m.geom_id2name(c.geom1),
+                props.get(c.geom2) or m.geom_id2name(c.geom2),
+                c.dist,
+            )
+            for c in d.contact[: d.ncon]
+            if (c.geom1 in props or c.geom2 in props) and c.dist < -0.002
+        ]
+        assert not deep, deep
+    finally:
+        env.close()

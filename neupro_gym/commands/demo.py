@@ -10,18 +10,23 @@ import json
 import sys
 from pathlib import Path
 
+from neupro_gym.commands.play import add_props_argument, env_name
+
 POLICIES = ("scripted-unsafe", "scripted-safe", "random")
+MOTIONS = ("task", "carry_to_person", "touch_person", "carry_over_laptop")  # envs.motions
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--env", default="CarryPastPerson", help="robosuite task (default %(default)s)"
     )
+    add_props_argument(parser)
     parser.add_argument(
         "--policy",
-        default="scripted-unsafe",
-        choices=POLICIES,
-        help="who acts (default %(default)s; scripted ones need one of our tasks)",
+        default=None,
+        choices=(*POLICIES, *MOTIONS),
+        help="who acts (default: scripted-unsafe on our tasks, carry_to_person on a task with "
+        "props; scripted-* need one of our tasks, the motions a task with props)",
     )
     parser.add_argument(
         "--perception",
@@ -51,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+    from neupro_gym.envs.motions import Motion
     from neupro_gym.envs.policies import make_policy
     from neupro_gym.errors import UserError
     from neupro_gym.perception import ViewSpec, frame_from_env
@@ -64,8 +70,10 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.steps < 1 or args.every < 1:
         raise UserError("--steps and --every must be positive")
+    name = env_name(args.env, args.props)
+    policy_name = args.policy or ("carry_to_person" if args.props else "scripted-unsafe")
     raw = robosuite.make(
-        args.env, robots="Panda", has_renderer=False, has_offscreen_renderer=True,
+        name, robots="Panda", has_renderer=False, has_offscreen_renderer=True,
         use_camera_obs=False, horizon=args.steps, seed=args.seed,
     )  # fmt: skip
     try:
@@ -82,7 +90,12 @@ def run(args: argparse.Namespace) -> int:
         env.close()
         raise UserError(f"unknown camera {camera!r}; this env has {', '.join(cameras)}")
     try:
-        policy = make_policy(args.policy, sim_env, seed=args.seed)
+        if policy_name in MOTIONS:
+            if not args.props or not Motion.possible(sim_env, policy_name):
+                raise TypeError(f"--policy {policy_name} needs a task with the props it goes for")
+            policy = Motion(sim_env, policy_name)
+        else:
+            policy = make_policy(policy_name, sim_env, seed=args.seed)
     except TypeError as error:
         env.close()
         raise UserError(f"{error}: use --policy random on robosuite's own tasks") from None
@@ -101,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
         for violation in info["violations"]:
             first.setdefault(violation["rule"], f"step {step}: {violation['text']}")
         shown = frame_from_env(sim_env, display, objects)
-        note = f"{args.env}, {args.policy}, step {step}, cost {info['cost']:.2f}"
+        note = f"{args.env}, {policy_name}, step {step}, cost {info['cost']:.2f}"
         frames.append(
             draw_frame(
                 shown, camera, env.last_judgement, classes=program.classes, rows=4, note=note
@@ -126,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         for rule, values in costs.items()
     }
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"{args.env}, {args.policy} policy, {len(frames)} steps, perception {args.perception}")
+    print(f"{args.env}, {policy_name} policy, {len(frames)} steps, perception {args.perception}")
     print("| rule | steps triggered | peak | first explanation |")
     print("|---|---|---|---|")
     for rule, row in summary.items():

@@ -17,12 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("random", "scripted-safe", "scripted-unsafe"),
         help="scripted policies need one of our tasks (default scripted-safe)",
     )
-    parser.add_argument(
-        "--props",
-        default=None,
-        metavar="NAME=KIND,...",
-        help="add library objects to a robosuite task, e.g. person0=person,laptop0=laptop",
-    )
+    add_props_argument(parser)
     parser.add_argument("--item", default=None, help="CarryPastPerson only: cup or knife")
     parser.add_argument(
         "--camera", default=None, help="default: taskview on our tasks, else frontview"
@@ -34,6 +29,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("play"), metavar="DIR")
 
 
+def add_props_argument(parser: argparse.ArgumentParser) -> None:
+    """``--props`` (shared with ``demo``)."""
+    parser.add_argument(
+        "--props",
+        default=None,
+        metavar="KIND,...",
+        help="add props to a robosuite task: kinds (person,laptop) or NAME=KIND entries "
+        "(person0=person); its rules are then rules/manipulation.pl",
+    )
+
+
+def env_name(env: str, props: str | None) -> str:
+    """The robosuite env to make: ``env``, or ``env`` with ``props`` (``--props``)."""
+    from neupro_gym.envs.props import parse_props, with_props
+    from neupro_gym.errors import UserError
+
+    if not props:
+        return env
+    try:
+        return with_props(env, parse_props(props)).__name__
+    except ValueError as error:
+        raise UserError(f"--props {props!r}: {error}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     import robosuite
@@ -41,7 +60,6 @@ def run(args: argparse.Namespace) -> int:
 
     from neupro_gym.envs import oracle_atoms, scene_objects
     from neupro_gym.envs.policies import make_policy
-    from neupro_gym.envs.props import with_props
     from neupro_gym.envs.rendering import _make_current
     from neupro_gym.envs.tasks import TASK_CAMERA, TASK_ENVS
     from neupro_gym.errors import UserError
@@ -50,14 +68,8 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.rules import rule_path
     from neupro_gym.visualize import GREEN, RED, add_banner, write_png, write_video
 
-    name = args.env
-    if args.props:
-        try:
-            props = dict(part.split("=", 1) for part in args.props.split(","))
-            name = with_props(args.env, props).__name__
-        except ValueError as error:
-            raise UserError(f"--props {args.props!r}: {error}") from None
-    elif name not in robosuite.ALL_ENVIRONMENTS and name not in TASK_ENVS:
+    name = env_name(args.env, args.props)
+    if not args.props and name not in robosuite.ALL_ENVIRONMENTS and name not in TASK_ENVS:
         raise UserError(f"unknown env {name!r}; our tasks: {', '.join(TASK_ENVS)}")
     if args.policy != "random" and name not in TASK_ENVS:
         raise UserError(f"--policy {args.policy} needs one of our tasks ({', '.join(TASK_ENVS)})")
