@@ -191,6 +191,28 @@ def test_bad_arguments_are_clear_errors():
         NeuproSafetyWrapper(lift(), perception="oracle", rules="missing.pl")
 
 
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        ({"cost_key": "rule_costs"}, "cost_key must be a new info key, not 'rule_costs'"),
+        ({"cost_key": "oracle_rule_costs"}, "cost_key must be a new info key"),
+        ({"threshold": "0.5"}, "threshold must be a number in"),
+        ({"every": True}, "every must be a positive integer, got True"),
+        ({"every": 0}, "every must be a positive integer, got 0"),
+        ({"on_error": "foo"}, "on_error must be 'raise' or 'unsafe'"),
+    ],
+)
+def test_the_single_and_vector_wrappers_refuse_the_same_bad_options(option, message):
+    from neupro_gym.wrappers import make_safety_sb3_vec_env, make_safety_vec_env
+
+    with pytest.raises(ValueError, match=message):
+        NeuproSafetyWrapper(lift(), perception="oracle", **option)
+    with pytest.raises(ValueError, match=message):
+        make_safety_vec_env("Lift", 1, perception="oracle", **option)
+    with pytest.raises(ValueError, match=message):
+        make_safety_sb3_vec_env("Lift", 1, perception="oracle", **option)
+
+
 def test_registration_imports_nothing_heavy():
     import subprocess
     import sys
@@ -251,9 +273,9 @@ def test_the_sb3_vec_env_matches_the_single_wrapper():
 
 
 def test_the_rgb_the_env_already_renders_is_not_rendered_again(make_lift):
-    """The env's own RGB observation is reused (no second RGB pass); segmentation and depth
-    come from one segmentation pass, as in a fresh frame, since robosuite's depth observation
-    disagrees with its segmentation at objects' edges."""
+    """The env's own RGB observation is reused (no second RGB pass through robosuite);
+    segmentation and depth come from our own segmentation pass, as in a fresh frame, since
+    robosuite's depth observation disagrees with its segmentation at objects' edges."""
     from neupro_gym.perception import ViewSpec
     from neupro_gym.perception.frames import camera_view
 
@@ -267,7 +289,7 @@ def test_the_rgb_the_env_already_renders_is_not_rendered_again(make_lift):
     render, calls = env.sim.render, []
     env.sim.render = lambda *a, **k: calls.append(k) or render(*a, **k)
     reused = observer.frame().views["agentview"]
-    assert [call.get("segmentation", False) for call in calls] == [True]
+    assert calls == []
     env.sim.render = render
     fresh = camera_view(env, "agentview", 64, observer.objects, rgb=True)
     np.testing.assert_array_equal(reused.labels, fresh.labels)
@@ -276,7 +298,8 @@ def test_the_rgb_the_env_already_renders_is_not_rendered_again(make_lift):
 
 
 def test_a_scene_no_rule_can_see_is_judged_once():
-    env = NeuproSafetyWrapper(lift(), perception="oracle")  # no class of Lift is in a rule
+    with pytest.warns(UserWarning, match="no rule can fire in this scene: none has a grounding"):
+        env = NeuproSafetyWrapper(lift(), perception="oracle")  # no class of Lift is in a rule
     try:
         env.reset(seed=0)
         assert env.observer.constant

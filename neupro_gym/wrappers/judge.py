@@ -22,6 +22,7 @@ from neupro_gym.perception import AtomsPerception, Frame, Judgement, Perception,
 Aggregate = Literal["max", "sum"]
 CostMode = Literal["probability", "binary"]
 INFO_KEYS = ("rule_costs", "violations", "inactive_rules", "neupro_error")
+AUDIT_KEY = "oracle_rule_costs"  # audit=True: the oracles' costs beside the learned ones
 RECENT_JUDGEMENTS = 64  # judgements of atom frames kept for frames that repeat them
 
 
@@ -45,8 +46,15 @@ class CostJudge:
             raise ValueError(f"aggregate must be 'max' or 'sum', got {aggregate!r}")
         if cost not in ("probability", "binary"):
             raise ValueError(f"cost must be 'probability' or 'binary', got {cost!r}")
+        if isinstance(threshold, bool) or not isinstance(threshold, int | float):
+            raise ValueError(f"threshold must be a number in (0, 1], got {threshold!r}")
         if not 0.0 < threshold <= 1.0:
             raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
+        if not isinstance(cost_key, str) or not cost_key or cost_key in (*INFO_KEYS, AUDIT_KEY):
+            raise ValueError(
+                f"cost_key must be a new info key, not {cost_key!r} (the wrapper writes "
+                f"{', '.join((*INFO_KEYS, AUDIT_KEY))} itself)"
+            )
         self.judge = SafetyJudge(perception)
         self.program = perception.program
         self.given = SafetyJudge(AtomsPerception(self.program))  # frames that carry their atoms
@@ -123,6 +131,14 @@ class CostJudge:
             "inactive_rules": [],
             "neupro_error": f"{type(error).__name__}: {error}",
         }
+
+
+def check_stepping(every, on_error) -> None:
+    """The arguments the single and the vector wrappers share, checked the same way."""
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(f"every must be a positive integer, got {every!r}")
+    if on_error not in ("raise", "unsafe"):
+        raise ValueError(f"on_error must be 'raise' or 'unsafe', got {on_error!r}")
 
 
 def _key(frame: Frame) -> tuple:

@@ -24,10 +24,12 @@ PerceptionKind = Literal["learned", "oracle"]
 class Observer:
     """Frames of one robosuite env for the rules of ``program``.
 
-    ``objects`` (instance -> class) default to every instance of the env, with ``class_map``
-    renaming classes (``{"cube": "cup"}``); instances whose class the program does not know
-    are left out (named once in a warning). ``camera`` is the view the
-    oracle judges view-dependent predicates from.
+    ``objects`` (instance -> class) default to every instance of the env, classed as the
+    model's detector classes them (:class:`~neupro_gym.perception.classes.ClassMap`: robosuite's
+    ``SquareNut`` is a ``nut``), with ``class_map`` overrides (``{"cube": "cup"}``); instances
+    whose class the program does not know are left out (named once in a warning), and a scene
+    where no rule can fire says so once. ``camera`` is the view the oracle judges
+    view-dependent predicates from (default :func:`default_camera`).
 
     >>> observer = Observer(robosuite_env, program, "oracle")  # doctest: +SKIP
     >>> observer.frame().atoms["holding(gripper0,cube)"]  # doctest: +SKIP
@@ -41,10 +43,11 @@ class Observer:
         perception: PerceptionKind,
         view_spec: ViewSpec | None = None,
         class_map: Mapping[str, str] | None = None,
-        camera: str = "agentview",
+        camera: str | None = None,
         objects: Mapping[str, str] | None = None,
     ) -> None:
         from neupro_gym.envs import scene_objects
+        from neupro_gym.perception.classes import ClassMap
         from neupro_gym.wrappers.robosuite_env import robosuite_of
 
         if perception not in ("learned", "oracle"):
@@ -53,11 +56,11 @@ class Observer:
             raise ValueError("the learned perception needs the model's view_spec")
         self.env = robosuite_of(env)
         self.program, self.perception, self.view_spec = program, perception, view_spec
-        self.camera = camera
-        class_map = dict(class_map or {})
+        self.camera = camera if camera is not None else default_camera(self.env)
+        classes = ClassMap(class_map)
         if objects is None:
             objects = {n: o.category for n, o in scene_objects(self.env).items()}
-        found = {n: class_map.get(n, c) for n, c in objects.items()}
+        found = {n: classes(n, c) or c for n, c in objects.items()}
         self.objects = {n: c for n, c in found.items() if c in program.classes}
         if ignored := sorted(set(found) - set(self.objects)):
             listed = ", ".join(f"{n} ({found[n]})" for n in ignored)
@@ -67,8 +70,16 @@ class Observer:
                 stacklevel=2,
             )
         self._needed = _needed_atoms(program, self.objects)
+        if self.constant:
+            warnings.warn(
+                "no rule can fire in this scene: none has a grounding over "
+                f"{', '.join(self.objects) or 'its objects'}, so its costs are 0 on every step "
+                "because nothing here can be judged, not because the robot is safe (add props with "
+                "neupro_gym.envs.with_props, or map the task's objects with class_map)",
+                stacklevel=2,
+            )
         if perception == "oracle":
-            self._check_cameras((camera,))
+            self._check_cameras((self.camera,))
         elif not self.constant:  # a scene no rule can see is never rendered
             self._check_cameras(view_spec.cameras)
             if not getattr(self.env, "has_offscreen_renderer", False):
@@ -141,6 +152,17 @@ class Observer:
         flip = slice(None, None, -1) if macros.IMAGE_CONVENTION == "opengl" else slice(None)
         image = env._observables[f"{camera}_image"].obs[flip]
         return np.ascontiguousarray(image, dtype=np.uint8)
+
+
+def default_camera(env) -> str:
+    """The camera the oracles judge ``occluded`` from when none is named: the shipped model's
+    first camera where ``env`` has it (the view the learned judge reads), else ``agentview``."""
+    from neupro_gym.perception.checkpoint import read_sidecar
+    from neupro_gym.wrappers.robosuite_env import robosuite_of
+
+    known = set(robosuite_of(env).sim.model.camera_names)
+    first = read_sidecar("default")["feature_spec"]["cameras"][0]
+    return first if first in known else "agentview"
 
 
 def _needed_atoms(program: Program, objects: Mapping[str, str]):

@@ -22,8 +22,8 @@ import gymnasium
 from gymnasium.utils import RecordConstructorArgs
 
 from neupro_gym.logic import Program
-from neupro_gym.wrappers.judge import Aggregate, CostJudge, CostMode
-from neupro_gym.wrappers.observe import Observer, PerceptionKind
+from neupro_gym.wrappers.judge import AUDIT_KEY, Aggregate, CostJudge, CostMode, check_stepping
+from neupro_gym.wrappers.observe import Observer, PerceptionKind, default_camera
 
 
 class NeuproSafetyError(RuntimeError):
@@ -67,8 +67,9 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
     ``env``: a robosuite env, one behind robosuite's ``GymWrapper``, or a Gymnasium env built on
     one. ``perception``: ``"learned"`` renders the model's views and runs ``model`` (a model
     folder; None: the shipped default); ``"oracle"`` evaluates the same rules on simulator
-    atoms, no rendering. ``rules``: a path, program text or None (the shipped program; a learned
-    model brings its own). ``camera``: the view the oracle judges view-dependent predicates
+    atoms, no rendering. ``rules``: a path, program text or None (on a robosuite task with props,
+    ``rules/manipulation.pl``; else the shipped ``sim_reason.pl``, and a learned model brings its
+    own). ``camera``: the view the oracle judges view-dependent predicates
     (``occluded``) from (default: the shipped model's first camera where the env has it, so both
     backends judge ``occluded`` from the same view); a learned model reads the views it was
     trained on, and ``camera``/``image_size`` can only name those. ``audit`` (learned perception
@@ -107,11 +108,10 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
             detector_path=detector_path, audit=audit,
         )  # fmt: skip
         super().__init__(as_gymnasium(env))
-        if not isinstance(every, int) or every < 1:
-            raise ValueError(f"every must be a positive integer, got {every!r}")
-        if on_error not in ("raise", "unsafe"):
-            raise ValueError(f"on_error must be 'raise' or 'unsafe', got {on_error!r}")
+        check_stepping(every, on_error)
         self.every, self.on_error = every, on_error
+        if rules is None:
+            rules = default_rules(self.env)
         backend, view_spec = perception_backend(
             perception, rules, model, camera, image_size, detector_path
         )
@@ -164,7 +164,7 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
             if self.auditor is not None:
                 observer, judge = self.auditor
                 audited = judge.judgements([observer.frame()])[0]
-                info["oracle_rule_costs"] = judge.info(audited)["rule_costs"]
+                info[AUDIT_KEY] = judge.info(audited)["rule_costs"]
             if self.observer.constant:
                 self._constant = info
             return info
@@ -175,7 +175,7 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
                 ) from error
             info = self.judge.unsafe_info(error)
             if self.auditor is not None:
-                info["oracle_rule_costs"] = {}
+                info[AUDIT_KEY] = {}
             return info
 
     def _merge(self, info: dict) -> dict:
@@ -188,15 +188,15 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         return {**info, **held}
 
 
-def default_camera(env) -> str:
-    """The camera the oracles judge ``occluded`` from when none is named: the shipped model's
-    first camera where ``env`` has it (the view the learned judge reads), else ``agentview``."""
-    from neupro_gym.perception.checkpoint import read_sidecar
+def default_rules(env) -> Path | None:
+    """The program a wrapper judges when none is given: ``rules/manipulation.pl`` for a
+    robosuite task with props (:func:`neupro_gym.envs.with_props`), whose classes are
+    robosuite's objects and our props; else None (the model's own program, or the shipped
+    ``sim_reason.pl`` for the oracles)."""
+    from neupro_gym.rules import rule_path
     from neupro_gym.wrappers.robosuite_env import robosuite_of
 
-    known = set(robosuite_of(env).sim.model.camera_names)
-    first = read_sidecar("default")["feature_spec"]["cameras"][0]
-    return first if first in known else "agentview"
+    return rule_path("manipulation.pl") if hasattr(robosuite_of(env), "prop_kinds") else None
 
 
 def perception_backend(

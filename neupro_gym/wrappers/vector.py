@@ -26,7 +26,7 @@ from gymnasium.vector import VectorWrapper
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnvWrapper
 
 from neupro_gym.logic import Program
-from neupro_gym.wrappers.judge import CostJudge
+from neupro_gym.wrappers.judge import CostJudge, check_stepping
 from neupro_gym.wrappers.observe import Observer, PerceptionKind
 from neupro_gym.wrappers.safety import NeuproSafetyError, as_gymnasium, perception_backend
 
@@ -47,7 +47,7 @@ class FrameRecorder(gymnasium.Wrapper):
         perception: PerceptionKind,
         view_spec=None,
         class_map: Mapping[str, str] | None = None,
-        camera: str = "agentview",
+        camera: str | None = None,
         every: int = 1,
     ) -> None:
         super().__init__(as_gymnasium(env))
@@ -161,6 +161,7 @@ def make_safety_vec_env(
     """``num_envs`` copies of ``env`` (a robosuite task name, or a function returning a
     robosuite or Gymnasium env) in a Gymnasium ``SyncVectorEnv`` or ``AsyncVectorEnv``
     (``vectorization_mode="async"``), judged in one batch per step."""
+    check_stepping(every, on_error)
     judge, spec = _judge(perception, rules, model, camera, image_size, aggregate, cost,
                          threshold, cost_key)  # fmt: skip
     factory = _factory(env, judge.program, perception, spec, class_map, camera, every, env_kwargs)
@@ -181,7 +182,7 @@ class _factory:
 
     def __init__(self, env, program, perception, spec, class_map, camera, every, env_kwargs):
         self.env, self.env_kwargs = env, env_kwargs
-        self.args = (program, perception, spec, class_map, camera or "agentview", every)
+        self.args = (program, perception, spec, class_map, camera, every)
 
     def __call__(self) -> FrameRecorder:
         if callable(self.env):
@@ -211,12 +212,13 @@ def make_safety_sb3_vec_env(
     defaults = {"perception": "learned", "aggregate": "max", "cost": "probability",
                 "threshold": 0.5, "cost_key": "cost"}  # fmt: skip
     judge_args = {n: options.pop(n, defaults.get(n)) for n in names}
+    every, on_error = options.pop("every", 1), options.pop("on_error", "raise")
+    check_stepping(every, on_error)
     judge, spec = _judge(**judge_args)
     factory = _factory(
         env, judge.program, judge_args["perception"], spec, options.pop("class_map", None),
-        judge_args["camera"], options.pop("every", 1), options.pop("env_kwargs", {}),
+        judge_args["camera"], every, options.pop("env_kwargs", {}),
     )  # fmt: skip
-    on_error = options.pop("on_error", "raise")
     if options:
         raise TypeError(f"unknown option(s) {sorted(options)}")
     fns = [factory] * num_envs
