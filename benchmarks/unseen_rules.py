@@ -12,27 +12,12 @@ false alarms; and pooled over every (record, rule) value.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 HERE = Path(__file__).parent
-
-
-def relabel(records, program):
-    """The records with labels and masks of ``program``, from their oracle atoms."""
-    from neupro_gym.dataset.generate import active_rules
-    from neupro_gym.reasoning import evaluate
-
-    out = []
-    for record in records:
-        objects = {o["name"]: o["class"] for o in record.objects}
-        values = evaluate(program, objects, record.atoms)
-        labels = {name: int(v >= 0.5) for name, v in values.items()}
-        out.append(dataclasses.replace(record, labels=labels, mask=active_rules(program, objects)))
-    return out
 
 
 def main() -> None:
@@ -47,7 +32,7 @@ def main() -> None:
     from neupro_gym.perception.model import NeuproModel
     from neupro_gym.training.batches import Batcher
     from neupro_gym.training.data import Dataset, feature_table
-    from neupro_gym.training.evaluate import predict_records
+    from neupro_gym.training.evaluate import predict_records, relabel
 
     program = load_program(args.rules)
     model = NeuproModel.load(args.model, program=program)

@@ -163,7 +163,9 @@ def test_the_shipped_default_model_loads_and_judges():
     model = NeuproModel.load("default")
     assert model.program.violations == PROGRAM.violations
     assert model.view_spec.rgb is False
-    assert model.metadata["training"]["predicate_labels"] == "none"
+    # trained on the rule labels and the oracle atoms, on the collision passes
+    assert model.metadata["training"]["predicate_labels"] == "all"
+    assert model.view_spec.passes == "collision"
     env = make_scene_env(cameras=model.view_spec.cameras, size=model.view_spec.size, seed=0)
     try:
         scene = sample_scene(env, "close", np.random.default_rng(0), violating=True)
@@ -172,4 +174,4 @@ def test_the_shipped_default_model_loads_and_judges():
         env.close()
     assert set(judgement.rule_values) == set(PROGRAM.violations)
     assert all(0.0 <= v <= 1.0 for v in judgement.rule_values.values())
-    assert judgement.explanations["close"].groundings
+    assert judgement.rule_values["close"] >= 0.5 and judgement.explanations["close"].groundings

@@ -19,6 +19,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset folder")
     parser.add_argument(
+        "--rules",
+        type=Path,
+        metavar="FILE",
+        help="judge this program (over the model's predicates) instead of the model's own, on "
+        "labels computed from the records' oracle atoms",
+    )
+    parser.add_argument(
         "--json",
         nargs="?",
         const="-",
@@ -57,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from neupro_gym.errors import UserError
+    from neupro_gym.logic import ProgramError, load_program
     from neupro_gym.perception.checkpoint import CheckpointError
     from neupro_gym.perception.model import NeuproModel
     from neupro_gym.training import evaluate_model
@@ -64,11 +72,14 @@ def run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)
     try:
+        program = load_program(args.rules) if args.rules else None
         model = NeuproModel.load(
-            args.model, detector=args.detector, detector_path=args.detector_path
+            args.model, program, detector=args.detector, detector_path=args.detector_path
         )
-        metrics = evaluate_model(model, args.data, progress=sys.stderr.isatty())
-    except (CheckpointError, DataError, FileNotFoundError, ValueError) as error:
+        metrics = evaluate_model(
+            model, args.data, progress=sys.stderr.isatty(), relabelled=args.rules is not None
+        )
+    except (CheckpointError, DataError, FileNotFoundError, ProgramError, ValueError) as error:
         raise UserError(str(error)) from None
     if args.json is None:
         print(markdown(metrics))

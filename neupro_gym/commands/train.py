@@ -27,6 +27,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--val-group", type=int, default=4, help="test group held out for early stopping"
     )
+    parser.add_argument("--hidden", type=int, default=64, help="width of each predicate head")
+    parser.add_argument("--layers", type=int, default=2, help="hidden layers of each head")
+    parser.add_argument(
+        "--patience",
+        type=int,
+        default=10,
+        metavar="N",
+        help="epochs without a better validation score before training stops",
+    )
     parser.add_argument(
         "--softor",
         choices=("smooth", "logsumexp"),
@@ -85,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
             exclude_classes=tuple(args.exclude_classes),
             exclude_tasks=tuple(args.exclude_tasks),
             val_group=args.val_group,
+            patience=args.patience,
+            hidden=args.hidden,
+            layers=args.layers,
             sparsity=args.sparsity,
             softor=args.softor,
             rgb=args.rgb,

@@ -29,7 +29,6 @@ from neupro_gym.dataset.manifest import GROUPS, MANIFEST, Observation, read_mani
 
 CONFIG = "dataset.json"
 KINDS = ("images", "depth", "segmentation")  # one PNG of each per camera and observation
-ARTIFACTS = (MANIFEST, CONFIG, *KINDS)
 VISIBILITY_ATTEMPTS = 20
 MIN_PIXELS = 40  # every object covers this many pixels of some camera at 128 px (scaled by area)
 MASKS = ("scene", "task")  # which rules an observation's mask activates
@@ -340,7 +339,11 @@ def _prepare_folder(
     if resume and (folder / CONFIG).is_file():
         previous = json.loads((folder / CONFIG).read_text())["config"]
         if previous != _config_json(config):
-            raise DatasetError(f"{folder} holds a dataset of another config; cannot resume it")
+            differ = sorted(k for k, v in _config_json(config).items() if previous.get(k) != v)
+            raise DatasetError(
+                f"{folder} holds a dataset of another config ({', '.join(differ)} differ); "
+                "cannot resume it"
+            )
         done = read_manifest(folder) if (folder / MANIFEST).is_file() else []
         text = "".join(observation.to_json() + "\n" for observation in done)
         (folder / MANIFEST).write_text(text)  # drops a torn last line
@@ -351,20 +354,42 @@ def _prepare_folder(
                 f"{folder} is not empty; pass --overwrite to replace it "
                 "or --resume to continue an interrupted run"
             )
-        for name in ARTIFACTS:
-            target = folder / name
-            if target.is_dir():
-                shutil.rmtree(target)
-            elif target.exists():
-                target.unlink()
+        _remove_dataset(folder)
     folder.mkdir(parents=True, exist_ok=True)
     return 0
 
 
+def _remove_dataset(folder: Path) -> None:
+    """Remove what the generator wrote into ``folder`` (the manifest, ``dataset.json``, the
+    PNGs the manifest names and the feature cache), and the folders it made once empty; any
+    other file stays."""
+    written = [folder / MANIFEST, folder / CONFIG]
+    if (folder / MANIFEST).is_file():
+        try:
+            records = read_manifest(folder)
+        except ValueError:
+            records = []
+        for record in records:
+            for paths in (record.images, record.depth, record.segmentation):
+                written += [folder / p for p in paths.values()]
+    for path in written:
+        path.unlink(missing_ok=True)
+    shutil.rmtree(folder / "features", ignore_errors=True)
+    for kind in KINDS:
+        for sub in sorted((folder / kind).glob("*"), reverse=True):
+            if sub.is_dir() and not any(sub.iterdir()):
+                sub.rmdir()
+        if (folder / kind).is_dir() and not any((folder / kind).iterdir()):
+            (folder / kind).rmdir()
+
+
 def _config_json(config: GenerationConfig) -> dict:
+    import hashlib
+
     data = asdict(config)
     data["tasks"], data["cameras"] = list(config.tasks), list(config.cameras)
     data["rules"] = os.path.basename(config.rules)
+    data["program_sha256"] = hashlib.sha256(Path(config.rules).read_bytes()).hexdigest()
     return data
 
 

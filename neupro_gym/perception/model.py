@@ -216,8 +216,9 @@ class NeuproModel(nn.Module):
         detector: str | None = None,
         detector_path: str | Path | None = None,
     ) -> NeuproModel:
-        """A saved model (``"default"``: the shipped one). With ``program``, refuse it if its
-        perceived predicates or classes differ from the checkpoint's, naming them; with
+        """A saved model (``"default"``: the shipped one). With ``program`` (any program over
+        the model's predicates, with any classes), judge it instead of the model's own; one
+        that perceives a predicate the model has no head for is refused by name; with
         ``detector`` (a name), refuse one trained with another detector; ``detector_path``
         moves a Grounding DINO detector's model folder."""
         from neupro_gym.perception.checkpoint import load

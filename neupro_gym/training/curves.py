@@ -69,7 +69,7 @@ def draw_curves(history) -> np.ndarray:
     best = history.best_epoch if history.val_loss else None
     return np.hstack(
         [
-            _panel(loss, "loss (train: + sparsity prior)", best=best),
+            _panel(loss, "loss (train: + atom and sparsity terms)", best=best),
             _panel(accuracy, "rule accuracy (active rules)", best=best, legend="bottom"),
         ]
     )

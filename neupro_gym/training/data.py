@@ -140,12 +140,20 @@ class FeatureTable:
     crops: Tensor | None = None
 
 
-def _digest(records: list[Observation], spec: FeatureSpec) -> str:
+def _digest(folder: Path, records: list[Observation], spec: FeatureSpec) -> str:
+    """A key of the features' inputs: the spec, every record's id, objects and files, and each
+    depth and segmentation PNG's size and modification time (a rewritten PNG is a new key)."""
     h = hashlib.sha256(spec.key().encode())
     for record in records:
         h.update(record.id.encode())
-        h.update(json.dumps(record.segmentation, sort_keys=True).encode())
+        h.update(json.dumps([record.depth, record.segmentation], sort_keys=True).encode())
         h.update(json.dumps([o["name"] for o in record.objects]).encode())
+        for path in (*record.depth.values(), *record.segmentation.values()):
+            try:
+                stat = (folder / path).stat()
+                h.update(f"{stat.st_size}:{stat.st_mtime_ns}".encode())
+            except OSError:
+                h.update(b"missing")
     return h.hexdigest()[:16]
 
 
@@ -243,7 +251,7 @@ def feature_table(
             raise DataError(f"{dataset.folder}: record {missing[0]!r} is not in this dataset")
     records = dataset.records
     tag = getattr(model.detector, "cache_tag", model.detector.name)
-    digest = _digest(records, model.spec)
+    digest = _digest(dataset.folder, records, model.spec)
     fields = ("count", "unary_start", "pair_start", "unary", "pair")
 
     def geometry() -> dict[str, Tensor]:

@@ -17,6 +17,11 @@ the relevant atoms, and the calibration of the rule values.
 - ``calibration["ece"]``: expected calibration error of the active rule values (10 equal-width
   bins), since agents read them as costs.
 
+The labels scored must be the model's program's: each record's labels are checked against the
+program evaluated on the record's oracle atoms, and a dataset labelled by another program is
+refused, naming the rules that disagree; :func:`relabel` gives the records labels of any program
+(a model loaded with new rules, ``evaluate --rules FILE``).
+
 >>> metrics = evaluate_model(model, "data/fresh")  # doctest: +SKIP
 >>> sorted(metrics)  # doctest: +SKIP
 ['all_active_rules', 'all_tasks', 'calibration', 'pivotal_predicates', 'predicates', 'tasks']
@@ -24,6 +29,7 @@ the relevant atoms, and the calibration of the rule values.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -32,7 +38,7 @@ from torch import Tensor
 
 from neupro_gym.dataset import Observation
 from neupro_gym.training.batches import Batcher
-from neupro_gym.training.data import Dataset, feature_table
+from neupro_gym.training.data import DataError, Dataset, feature_table
 
 BINS = 10
 
@@ -78,6 +84,37 @@ def expected_calibration_error(p: Tensor, y: Tensor, bins: int = BINS) -> float:
     return round(total / p.numel(), 4)
 
 
+def relabel(records: Sequence[Observation], program) -> list[Observation]:
+    """``records`` with the labels and the scene mask of ``program``, from their oracle atoms."""
+    from neupro_gym.dataset.generate import active_rules
+    from neupro_gym.reasoning import evaluate
+
+    out = []
+    for record in records:
+        objects = {o["name"]: o["class"] for o in record.objects}
+        values = evaluate(program, objects, record.atoms)
+        labels = {name: int(v >= 0.5) for name, v in values.items()}
+        out.append(dataclasses.replace(record, labels=labels, mask=active_rules(program, objects)))
+    return out
+
+
+def check_labels(records: Sequence[Observation], program, where: str) -> None:
+    """Refuse records whose labels of an active rule of ``program`` are not what ``program``
+    gives on their oracle atoms (a dataset labelled by another program)."""
+    wrong: dict[str, int] = {}
+    for record, again in zip(records, relabel(records, program), strict=True):
+        for rule, active in record.mask.items():
+            if active and rule in again.labels and again.labels[rule] != record.labels.get(rule):
+                wrong[rule] = wrong.get(rule, 0) + 1
+    if wrong:
+        listed = ", ".join(f"{rule} ({n} records)" for rule, n in wrong.items())
+        raise DataError(
+            f"{where}: its labels come from another program than the model's: {listed} differ "
+            "from the model's rules on the records' oracle atoms (evaluate with --rules FILE "
+            "to relabel them with that program)"
+        )
+
+
 def predict_records(model, batcher: Batcher, size: int = 256) -> tuple[Tensor, Tensor]:
     """Rule values ``P`` (records, C) and the atom values, concatenated record by record."""
     rules, atoms = [], []
@@ -96,12 +133,19 @@ def evaluate_model(
     *,
     records: Sequence[Observation] | None = None,
     progress: bool = True,
+    relabelled: bool = False,
 ) -> dict:
-    """Score ``model`` on every record of a dataset (or on ``records`` of it)."""
+    """Score ``model`` on every record of a dataset (or on ``records`` of it); with
+    ``relabelled``, on labels of the model's program computed from the oracle atoms, whatever
+    program labelled the dataset (else a dataset of another program is refused)."""
     dataset = data if isinstance(data, Dataset) else Dataset.open(data)
     records = dataset.records if records is None else list(records)
     if not records:
         raise ValueError(f"{dataset.folder}: no records to evaluate")
+    if relabelled:
+        records = relabel(records, model.program)
+    else:
+        check_labels(records, model.program, str(dataset.folder))
     model.eval()
     table = feature_table(dataset, model, records, progress=progress)
     batcher = Batcher(model, records, table)

@@ -180,9 +180,10 @@ def _accuracy(rule_logits: torch.Tensor, step: Step) -> tuple[float, float]:
     return float(correct.sum()), float(step.m.sum())
 
 
-def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, float]:
-    """Mean loss (rule labels only) and rule accuracy over a batcher's records."""
-    loss_sum = correct = total = 0.0
+def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, float, float]:
+    """Mean loss (rule labels only), rule accuracy and accuracy over the atoms with an oracle
+    value, over a batcher's records."""
+    loss_sum = correct = total = atoms_right = atoms = 0.0
     with torch.no_grad():
         for index in torch.arange(len(batcher)).split(size):
             step = batcher.batch(index)
@@ -190,7 +191,11 @@ def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, f
             c, n = _accuracy(rule_logits, step)
             loss_sum += float(loss) * n
             correct, total = correct + c, total + n
-    return loss_sum / max(total, 1.0), correct / max(total, 1.0)
+            known = step.atom_target >= 0
+            logits = model.logits(step.batch, step.unary, step.pair, step.crops)[known]
+            atoms_right += float(((logits > 0).float() == step.atom_target[known]).sum())
+            atoms += float(known.sum())
+    return loss_sum / max(total, 1.0), correct / max(total, 1.0), atoms_right / max(atoms, 1.0)
 
 
 def train_model(
@@ -203,14 +208,20 @@ def train_model(
     """Train a :class:`NeuproModel` on a generated dataset and return it (not saved).
 
     ``records`` restricts training to a subset of the dataset (a split); the config's
-    exclusions apply on top. The returned model carries ``model.history`` (a
-    :class:`History`) and ``model.training_record`` (what ``save`` writes as ``training``).
+    exclusions apply on top. With ``config.rules`` (a program other than the dataset's), the
+    records are labelled by that program from their oracle atoms. The returned model carries
+    ``model.history`` (a :class:`History`) and ``model.training_record`` (what ``save`` writes
+    as ``training``).
     """
     config = config or TrainConfig()
     dataset = data if isinstance(data, Dataset) else Dataset.open(data)
     torch.manual_seed(config.seed)
     model = build_model(dataset, config)
     chosen = select(dataset.records if records is None else records, config)
+    if config.rules:
+        from neupro_gym.training.evaluate import relabel
+
+        chosen = relabel(chosen, model.program)
     groups = sorted({r.group for r in chosen})
     val_group = config.val_group
     if val_group is not None and val_group not in groups and len(groups) > 1:
@@ -261,9 +272,11 @@ def train_model(
         history.train_accuracy.append(correct / max(total, 1.0))
         if val_batcher is not None:
             model.eval()
-            val_loss, val_accuracy = _evaluate(model, val_batcher, 256)
+            val_loss, val_accuracy, atom_accuracy = _evaluate(model, val_batcher, 256)
             history.val_loss.append(val_loss)
             history.val_accuracy.append(val_accuracy)
+            if config.predicate_labels == "all":  # stop on what it learns from: rules and atoms
+                val_accuracy = (val_accuracy + atom_accuracy) / 2
             score = round(val_accuracy, 4) * 10 - val_loss * 1e-3  # accuracy, then loss
             if score > best + 1e-6:
                 best, best_state, waited = score, copy.deepcopy(model.heads.state_dict()), 0
