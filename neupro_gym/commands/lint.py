@@ -1,6 +1,8 @@
 """Check rule programs: syntax, unknown predicates, arity, class constants, unsafe variables and
-recursion are errors (``file:line:column: message``); singleton variables are warnings. Exit
-status 1 when any file has an error."""
+recursion are errors (``file:line:column: message``); singleton variables are warnings, and so
+is a clause with more groundings than the grounding budget in a scene of ``--objects`` objects
+spread over the classes (the wrapper and ``reason`` refuse such a scene). Exit status 1 when
+any file has an error."""
 
 from __future__ import annotations
 
@@ -10,11 +12,20 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE", help="rule programs (.pl)")
+    parser.add_argument(
+        "--objects",
+        type=int,
+        default=16,
+        metavar="N",
+        help="objects (spread over the classes, at least one each) in the scene the grounding "
+        "budget is checked for (default %(default)s)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from neupro_gym.logic import ProgramError, check_text
     from neupro_gym.logic.checks import read_source
+    from neupro_gym.logic.grounding import GroundingBudgetError, check_budget
 
     failed = False
     for path in args.files:
@@ -34,6 +45,13 @@ def run(args: argparse.Namespace) -> int:
         if program is None:
             failed = True
         else:
+            try:
+                k = len(program.classes)
+                spread = [max(1, args.objects // k + (i < args.objects % k)) for i in range(k)]
+                check_budget(program, dict(zip(program.classes, spread, strict=True)))
+            except GroundingBudgetError as error:
+                where, _, message = str(error).partition(": ")
+                print(f"{where}: warning: {message}")
             background = sum(program.is_background(name) for name in program.derived)
             print(
                 f"{path}: ok: {len(program.violations)} violations, {background} background and "

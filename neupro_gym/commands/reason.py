@@ -80,7 +80,12 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    batch = grounder_for(program).ground([objects])
+    from neupro_gym.logic.grounding import GroundingBudgetError
+
+    try:
+        batch = grounder_for(program).ground([objects])
+    except GroundingBudgetError as error:
+        raise UserError(str(error)) from None
     vector = batch.values_from([values], dtype=torch.float64)
     explanations = explain(batch, vector, top_k=args.top_k, reasoner=reasoner)[0]
     if args.json:

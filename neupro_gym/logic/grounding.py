@@ -41,6 +41,53 @@ from neupro_gym.logic.program import Program
 from neupro_gym.logic.syntax import Clause, Literal
 
 AtomKey = tuple[str, tuple[int, ...]]
+# At most this many candidate groundings of one clause in one scene (the product of its
+# variables' domains) are enumerated; a rule past it is an error naming it, not a process that
+# grows until it is killed. Raise it here for a program that needs more.
+MAX_GROUNDINGS = 2_000_000
+
+
+class GroundingBudgetError(ValueError):
+    """A clause whose groundings in a scene exceed :data:`MAX_GROUNDINGS`."""
+
+
+def grounding_estimate(program: Program, clause: Clause, counts: dict[str, int]) -> int:
+    """The product of the clause's variables' domains in a scene of ``counts`` (instances per
+    class): a variable a class literal restricts ranges over that class, any other over every
+    object. The enumeration is never larger (joins and crisp literals only prune it).
+
+    >>> from neupro_gym.logic import parse_program
+    >>> p = parse_program(":- classes([cup, person]). :- perceived([close/2]). "
+    ...                   "violation(v) :- close(X, Y), close(Y, Z), person(Z).")
+    >>> grounding_estimate(p, p.clauses[0], {"cup": 3, "person": 1})
+    16
+    """
+    everything = sum(counts.values())
+    domain = dict.fromkeys(clause.variables, everything)
+    for lit in clause.body:
+        if not lit.negated and program.kind(lit.predicate) == "class":
+            domain[lit.args[0]] = counts.get(lit.predicate, 0)
+    total = 1
+    for size in domain.values():
+        total *= size
+    return total
+
+
+def check_budget(program: Program, counts: dict[str, int], limit: int | None = None) -> None:
+    """Refuse a program with a clause past the grounding budget in a scene of ``counts``."""
+    limit = MAX_GROUNDINGS if limit is None else limit
+    for clause in program.clauses:
+        estimate = grounding_estimate(program, clause, counts)
+        if estimate > limit:
+            scene = sum(counts.values())
+            raise GroundingBudgetError(
+                f"{program.filename}:{clause.line}:{clause.column}: "
+                f"{clause.violation or clause.head} has {len(clause.variables)} variables "
+                f"({', '.join(clause.variables)}) and up to {estimate:,} groundings over "
+                f"{scene} objects, past the budget of {limit:,} "
+                "(neupro_gym.logic.grounding.MAX_GROUNDINGS): restrict its variables with class "
+                "literals or split the rule"
+            )
 
 
 @dataclass
@@ -78,6 +125,7 @@ class SignatureGrounding:
             )
         self.program = program
         self.counts = tuple(counts)
+        check_budget(program, dict(zip(program.classes, self.counts, strict=True)))
         self.slot_class: list[str] = [
             c for c, k in zip(program.classes, counts, strict=True) for _ in range(k)
         ]
