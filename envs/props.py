@@ -12,9 +12,9 @@ centre of the table top, x pointing away from the robot (PickPlace's two bins co
 An object taller than 0.6 m (the seated person) stands on the floor, everything else on the table
 top. The default placements depend on the task (``PLACES``): the person sits at the far end
 facing the robot (NutAssembly: at the +y edge), set back from the edge as far as the task's
-workspace needs, and the laptop stands in a corner, so that at reset no rule is violated and the task's own motion
-(``neupro_gym.envs.motions``) breaks none; PickPlace and Door get the person alone (the bins and
-the door leave no table top for a laptop).
+workspace needs, and the laptop stands in a corner, so that at reset no rule is violated and
+the task's own motion (``neupro_gym.envs.motions``) breaks none; PickPlace and Door get the
+person alone (the bins and the door leave no table top for a laptop).
 
 >>> import robosuite
 >>> name = with_props("Lift", {"person0": "person"}).__name__
