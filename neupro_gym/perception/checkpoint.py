@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from neupro_gym.logic import Program, parse_program
+from neupro_gym.logic import Program, ProgramError, parse_program
 from neupro_gym.perception.crops import CROP_SIZE
 from neupro_gym.perception.detector import SegmentationDetector
 from neupro_gym.perception.features import FEATURE_VERSION, FeatureSpec
@@ -107,7 +107,91 @@ def read_sidecar(folder: str | Path) -> dict:
     ]
     if missing:
         raise CheckpointError(f"{path}: missing key(s) {', '.join(missing)}")
+    if problem := _sidecar_problem(meta):
+        raise CheckpointError(f"{path}: {problem}")
     return meta
+
+
+def _is_int(value, low: int = 0, high: int | None = None) -> bool:
+    ok = isinstance(value, int) and not isinstance(value, bool) and value >= low
+    return ok and (high is None or value <= high)
+
+
+def _sidecar_problem(meta: dict) -> str:
+    """What is wrong with a sidecar's fields (type or range), or "" when nothing is."""
+    names = lambda v: isinstance(v, list) and all(isinstance(x, str) and x for x in v)  # noqa: E731
+    spec, heads, detector = meta["feature_spec"], meta["heads"], meta["detector"]
+    checks = [
+        ("program", isinstance(meta["program"], str), "the program text"),
+        ("classes", names(meta["classes"]), "a list of class names"),
+        (
+            "perceived",
+            isinstance(meta["perceived"], dict)
+            and all(isinstance(k, str) and _is_int(v, 1, 2) for k, v in meta["perceived"].items()),
+            "an object of predicate -> arity 1 or 2",
+        ),
+        ("feature_spec", isinstance(spec, dict), "an object"),
+        ("heads", isinstance(heads, dict), "an object"),
+        (
+            "detector",
+            isinstance(detector, dict) and isinstance(detector.get("name"), str),
+            "an object with a detector name",
+        ),
+        ("tensors", isinstance(meta["tensors"], dict), "an object of tensor -> shape"),
+    ]
+    if isinstance(spec, dict):
+        checks += [
+            ("feature_spec.cameras", names(spec.get("cameras")) and spec["cameras"], "cameras"),
+            ("feature_spec.size", _is_int(spec.get("size"), 16, 4096), "a size from 16 to 4096"),
+            ("feature_spec.points", _is_int(spec.get("points"), 1, 4096), "from 1 to 4096"),
+            ("feature_spec.version", _is_int(spec.get("version"), 1), "a version number"),
+            (
+                "feature_spec.passes",
+                spec.get("passes", "visual") in ("visual", "collision"),
+                "'visual' or 'collision'",
+            ),
+        ]
+    if isinstance(heads, dict):
+        checks += [
+            ("heads.hidden", _is_int(heads.get("hidden"), 1, 4096), "a width from 1 to 4096"),
+            ("heads.layers", _is_int(heads.get("layers"), 1, 16), "from 1 to 16 layers"),
+            ("heads.relational", isinstance(heads.get("relational", True), bool), "true or false"),
+            ("heads.rgb", isinstance(heads.get("rgb", False), bool), "true or false"),
+            ("heads.crop", _is_int(heads.get("crop", 32), 8, 256), "a crop side from 8 to 256"),
+        ]
+    if isinstance(detector, dict):
+        mapping = detector.get("class_map") or {}
+        checks.append(
+            (
+                "detector.class_map",
+                isinstance(mapping, dict)
+                and all(isinstance(k, str) and isinstance(v, str) for k, v in mapping.items()),
+                "an object of name -> class",
+            )
+        )
+    checks.append(
+        ("softor", meta.get("softor", "smooth") in ("smooth", "logsumexp"), "smooth or logsumexp")
+    )
+    temperature = meta.get("temperature")
+    checks.append(
+        (
+            "temperature",
+            temperature is None
+            or (
+                isinstance(temperature, int | float)
+                and not isinstance(temperature, bool)
+                and temperature > 0
+            ),
+            "a positive number",
+        )
+    )
+    for field, ok, what in checks:
+        if not ok:
+            value = meta
+            for part in field.split("."):
+                value = value.get(part) if isinstance(value, dict) else None
+            return f"field {field!r} must be {what}, got {value!r:.60}"
+    return ""
 
 
 def check_program(meta: dict, program: Program, where: str) -> None:
@@ -185,7 +269,10 @@ def load(
     meta = read_sidecar(root)
     where = str(root)
     if program is None:
-        program = parse_program(meta["program"], filename=f"{root / SIDECAR}:program")
+        try:
+            program = parse_program(meta["program"], filename=f"{root / SIDECAR}:program")
+        except ProgramError as error:
+            raise CheckpointError(f"{where}: its program does not parse: {error}") from None
     else:
         check_program(meta, program, where)
     spec = FeatureSpec.from_json(meta["feature_spec"])
