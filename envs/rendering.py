@@ -25,13 +25,12 @@ BACKGROUND = -1
 GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing an array to the enum is slow
 RENDER_TRIES = 3  # passes whose depth buffer reads back out of [0, 1] are rendered again
 # What a segmentation + depth pass draws, by MuJoCo geom group. robosuite puts collision geoms
-# in group 0 and visual meshes in group 1: "visual" draws what the RGB pass draws (robosuite's
-# default groups 0 to 2); "collision" the collision geoms alone (the arm's simplified meshes,
-# the objects' primitive shapes), in a quarter of the time (benchmarks/render_passes.py). Both
-# are drawn in a context of our own without multisampling: robosuite's multisampled context
-# read back NaN depth on background pixels now and then (PLATFORM.md), and a resolved
-# multisample blends the ids of two geoms at an edge.
-PASS_GROUPS = {"visual": (0, 1, 2), "collision": (0,)}
+# in group 0 and visual meshes in group 1: "visual" draws what its RGB pass draws (groups 1 and
+# 2, robosuite's own option); "collision" the collision geoms alone (the arm's simplified
+# meshes, the objects' primitive shapes), in a quarter of the time (benchmarks/render_passes.py).
+# Both are drawn in a context of our own without multisampling: robosuite's multisampled
+# resolve blends the ids of two geoms at an edge.
+PASS_GROUPS = {"visual": (1, 2), "collision": (0,)}
 
 
 class RenderError(RuntimeError):

@@ -35,6 +35,7 @@ from neupro_gym.perception.pipeline import Frame, Judgement, Percept, SafetyJudg
 from neupro_gym.reasoning import GraphReasoner, GroundedBatch, Grounder
 
 REFLEXIVE_LOGIT = -30.0  # the logit of a binary atom over one object twice (false)
+UNSEEN_LOGIT = -30.0  # the logit of an atom over an object no camera shows (false: no evidence)
 
 
 class NeuproModel(nn.Module):
@@ -187,7 +188,16 @@ class NeuproModel(nn.Module):
         logits = self.heads(unary, pair, batch.atom_pred, flat, crops)
         if args.shape[1] > 1:  # p(a, a) is false: atoms are over distinct objects (the oracles')
             logits = logits.masked_fill(args[:, 0] == args[:, 1], REFLEXIVE_LOGIT)
-        return logits
+        # an object no camera shows has no geometry (zeros: it would sit at the world origin),
+        # so nothing is perceived of it: its atoms are false (robosuite parks the objects a
+        # single-object PickPlace or NutAssembly does not use out of every view)
+        seen = [self.spec.unary_names().index(f"{c}.seen") for c in self.spec.cameras]
+        visible = unary[:, seen].amax(1) > 0 if len(unary) else torch.zeros(0, dtype=torch.bool)
+        hidden = torch.zeros(len(logits), dtype=torch.bool)
+        for k in range(args.shape[1]):
+            column = flat[:, k]
+            hidden |= (column >= 0) & ~visible[column.clamp(min=0)]
+        return logits.masked_fill(hidden, UNSEEN_LOGIT)
 
     # --- judging ----------------------------------------------------------------------------
     def forward(self, frames: Sequence[Frame]) -> Tensor:
