@@ -313,3 +313,55 @@ def test_a_manifest_path_may_not_leave_the_dataset_through_a_link(dataset, tmp_p
     (copy / "manifest.jsonl").write_bytes(b"\xff\xfe not utf-8\n")
     with pytest.raises(ValueError, match=r"manifest\.jsonl: not UTF-8 text"):
         read_manifest(copy)
+
+
+def test_sigterm_stops_every_worker_keeps_whole_lines_and_resume_finishes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "data"
+    command = [sys.executable, "-m", "neupro_gym.cli", "generate", "--tasks", "near,close",
+               "--n-per-task", "30", "--size", "64", "--seed", "3", "--workers", "2",
+               "--out", str(out)]  # fmt: skip
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    run = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    manifest = out / "manifest.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline and (
+        not manifest.is_file() or manifest.read_text().count("\n") < 3
+    ):
+        time.sleep(0.5)
+    children = subprocess.run(["pgrep", "-P", str(run.pid)], capture_output=True, text=True)
+    workers = [int(p) for p in children.stdout.split()]
+    assert workers, "no worker processes"
+    run.send_signal(signal.SIGTERM)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 130 and b"--resume to continue" in err and b"Traceback" not in err
+
+    def alive() -> list[str]:
+        found = []
+        for pid in workers:
+            try:
+                with open(f"/proc/{pid}/stat") as stat:
+                    if stat.read().split()[2] != "Z":
+                        with open(f"/proc/{pid}/cmdline", "rb") as line:
+                            found.append(line.read().replace(b"\0", b" ").decode()[:120])
+            except OSError:
+                pass
+        return found
+
+    for _ in range(20):
+        if not alive():
+            break
+        time.sleep(0.5)
+    assert not alive(), alive()
+    kept = manifest.read_text()
+    pngs = sorted(out.rglob("*.png"))
+    time.sleep(2)
+    assert manifest.read_text() == kept and sorted(out.rglob("*.png")) == pngs  # nobody writes
+    assert all(line.endswith("}") for line in kept.splitlines())
+    assert subprocess.run([*command, "--resume"], env=env, capture_output=True).returncode == 0
+    assert len(read_manifest(out)) == 60

@@ -204,3 +204,24 @@ def test_rgb_heads_read_each_objects_crops_and_binary_heads_both():
         assert (after != before).tolist() == changed
     with pytest.raises(ValueError, match="these heads read RGB crops"):
         heads(unary, pair, pred, args)
+
+
+def test_an_object_no_camera_shows_is_in_no_true_atom(scene_env):
+    """robosuite parks the objects a single-object task does not use out of every view: with no
+    pixel they have no geometry, and the model perceives nothing of them (atoms false), where
+    zero geometry would have put them at the world origin, in the gripper."""
+    model = NeuproModel(PROGRAM, cameras=CAMERAS, size=SIZE)
+    scene = sample_scene(scene_env, "close", np.random.default_rng(3), violating=True)
+    frame = frame_from_env(scene_env, model.view_spec, scene.objects)
+    gone = list(frame.objects).index(next(n for n, c in scene.objects.items() if c == "person"))
+    views = {
+        c: replace(v, labels=np.where(v.labels == gone + 1, 0, v.labels))
+        for c, v in frame.views.items()
+    }
+    hidden = replace(frame, views=views)
+    atoms = model.predict([hidden])[0].atoms
+    person = list(frame.objects)[gone]
+    mine = {a: v for a, v in atoms.items() if person in a}
+    assert mine and max(mine.values()) < 1e-9
+    others = model.predict([frame])[0].atoms
+    assert any(others[a] > 1e-6 for a in mine)  # seen, the same atoms are judged

@@ -1,7 +1,8 @@
 """Generate the sim-REASON dataset: robosuite scenes for each task, labelled by the simulator
 oracles and the rule program, rendered off-screen from every camera.
 
-Writes DIR/manifest.jsonl (one observation per line), DIR/dataset.json and the PNGs."""
+Writes DIR/manifest.jsonl (one observation per line), DIR/dataset.json and the PNGs. Ctrl-C or
+SIGTERM stops every worker and keeps every whole line; ``--resume`` continues from there."""
 
 from __future__ import annotations
 
@@ -42,6 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import signal
+    import sys
+
+    from neupro_gym.dataset import read_manifest
     from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
     from neupro_gym.envs import TASKS
     from neupro_gym.errors import UserError
@@ -59,11 +64,20 @@ def run(args: argparse.Namespace) -> int:
             mask=args.mask,
             passes=args.passes,
         )
+        signal.signal(signal.SIGTERM, signal.default_int_handler)  # stops as Ctrl-C does
         summary = generate(
             config, args.out, workers=args.workers, overwrite=args.overwrite, resume=args.resume
         )
     except (DatasetError, ProgramError) as error:
         raise UserError(str(error)) from None
+    except KeyboardInterrupt:
+        kept = len(read_manifest(args.out)) if (args.out / "manifest.jsonl").is_file() else 0
+        print(
+            f"neupro-gym: interrupted: {kept} whole observations kept in {args.out}; run the "
+            "same command with --resume to continue",
+            file=sys.stderr,
+        )
+        return 130
     print(
         f"{summary.folder}: {summary.observations} observations ({summary.generated} generated now)"
     )

@@ -14,8 +14,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
@@ -236,6 +236,7 @@ _writer: SceneWriter | None = None
 
 def _start_worker(config: GenerationConfig, folder: Path) -> None:
     global _writer
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the parent, which ends us
     _writer = SceneWriter(config, folder)
 
 
@@ -300,15 +301,15 @@ def _runner(
         finally:
             writer.env.close()
         return
-    with ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=get_context("spawn"),
-        initializer=_start_worker,
-        initargs=(config, folder),
-    ) as pool:
-        cameras = pool.submit(_camera_parameters).result()
-        yield (lambda jobs: pool.map(_run_job, jobs)), cameras  # one job a task: a failing
-        # job loses no finished line before it
+    pool = get_context("spawn").Pool(workers, _start_worker, (config, folder))
+    try:
+        cameras = pool.apply(_camera_parameters)
+        # in job order, one job a task: a failing job loses no finished line before it
+        yield (lambda jobs: pool.imap(_run_job, jobs)), cameras
+        pool.close()
+    finally:
+        pool.terminate()  # an interrupted or failed run leaves no worker writing PNGs
+        pool.join()
 
 
 def _check_program(config: GenerationConfig) -> None:
