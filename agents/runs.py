@@ -1,5 +1,6 @@
-"""Training and evaluation runs in a folder: ``config.json``, SB3's ``model.zip`` and
-``progress.csv``, the event log ``events.jsonl`` and ``evaluation.json``.
+"""Training and evaluation runs in a folder: ``config.json``, the agent as ``agent.safetensors``
+and ``agent.json`` (no pickle: :mod:`neupro_gym.agents.checkpoint`), SB3's ``progress.csv``, the
+event log ``events.jsonl`` and ``evaluation.json``.
 
 Both functions take an env factory (a function of no arguments returning a gymnasium env), so
 any env that reports ``info["cost"]`` trains; ``make_env`` builds one from a gymnasium id: for
@@ -34,10 +35,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import neupro_gym.agents.toy_env  # noqa: F401  (registers neupro_gym/HazardGrid-v0)
 from neupro_gym.agents.callbacks import SafetyLogger, SafetyProgressBar
+from neupro_gym.agents.checkpoint import load_agent, save_agent
 from neupro_gym.agents.costs import all_rule_costs, step_cost
 from neupro_gym.agents.ppo_lagrangian import PPOLagrangian
 
@@ -45,9 +48,8 @@ ALGOS = ("ppo", "ppo-lag", "ppo-pid-lag")
 COSTS = ("neupro", "oracle", "none")
 PERCEPTION = {"neupro": "learned", "oracle": "oracle"}
 TASK_ENTRY_POINT = "neupro_gym.registration:make_task"  # the wrapped tasks take `perception`
-CONFIG, MODEL, PROGRESS, EVENTS, EVALUATION = (
+CONFIG, PROGRESS, EVENTS, EVALUATION = (
     "config.json",
-    "model.zip",
     "progress.csv",
     "events.jsonl",
     "evaluation.json",
@@ -189,23 +191,28 @@ def train(
         if progress:
             chain.append(SafetyProgressBar(safety))
         model.learn(config.timesteps, callback=[*chain, *(callbacks or [])])
-        model.save(out / MODEL)
+        save_agent(model, out)
     finally:
         env.close()
     return model
 
 
-def load_run(run_dir: str | Path) -> tuple[RunConfig, BaseAlgorithm]:
-    """The config and trained model of a run folder."""
+def load_run(run_dir: str | Path) -> tuple[RunConfig, BasePolicy]:
+    """The config and the trained policy of a run folder (read without unpickling anything:
+    a run with SB3's ``model.zip`` only is refused)."""
     run_dir = Path(run_dir)
-    for name in (CONFIG, MODEL):
-        if not (run_dir / name).exists():
-            raise FileNotFoundError(f"{run_dir} is not a finished run: {name} is missing")
+    if not (run_dir / CONFIG).exists():
+        raise FileNotFoundError(f"{run_dir} is not a finished run: {CONFIG} is missing")
     stored = json.loads((run_dir / CONFIG).read_text())
+    if not isinstance(stored, dict):
+        raise ValueError(f"{run_dir / CONFIG}: not a run config")
     stored.pop("rules", None)
-    config = RunConfig(**stored)
-    algorithm = PPO if config.algo == "ppo" else PPOLagrangian
-    return config, algorithm.load(run_dir / MODEL, device="cpu")
+    try:
+        config = RunConfig(**stored)
+    except TypeError as error:
+        raise ValueError(f"{run_dir / CONFIG}: {error}") from None
+    policy, _ = load_agent(run_dir)
+    return config, policy
 
 
 def evaluate(

@@ -368,3 +368,45 @@ def test_wrapped_task_run_writes_every_rule_and_evaluates(tmp_path):
     assert main(["evaluate-agent", str(run), "--episodes", "1"]) == 0
     result = json.loads((run / "evaluation.json").read_text())
     assert result["ep_len_mean"] == 150 and result["success_rate"] is not None
+
+
+def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(tmp_path):
+    """The saved agent acts as the trained one; a ``model.zip`` whose pickle would write a file
+    is refused without being opened."""
+    import pickle
+    import zipfile
+
+    from neupro_gym.agents.checkpoint import SIDECAR, AgentCheckpointError, load_agent
+    from neupro_gym.agents.runs import RunConfig, load_run, train
+
+    config = RunConfig(env="neupro_gym/HazardGrid-v0", algo="ppo-lag", timesteps=256,
+                       n_steps=64, cost_limit=0.0)  # fmt: skip
+    model = train(config, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run" / "model.zip").exists()
+    _, policy = load_run(tmp_path / "run")
+    observations = np.random.default_rng(0).uniform(-1, 1, (16, 8)).astype(np.float32)
+    np.testing.assert_array_equal(
+        policy.predict(observations, deterministic=True)[0],
+        model.policy.predict(observations, deterministic=True)[0],
+    )
+    _, multipliers = load_agent(tmp_path / "run")
+    assert multipliers  # the multiplier state travels too
+
+    marker = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    (shared / "config.json").write_text((tmp_path / "run" / "config.json").read_text())
+    with zipfile.ZipFile(shared / "model.zip", "w") as archive:
+        archive.writestr("data", pickle.dumps(Payload()))
+    with pytest.raises(AgentCheckpointError, match="cloudpickle .* never opens one"):
+        load_run(shared)
+    assert not marker.exists()
+    (shared / SIDECAR).write_text('{"format": "neupro-gym/agent", "policy": "os.system"}')
+    with pytest.raises(AgentCheckpointError, match="bad field"):
+        load_agent(shared)
+    assert not marker.exists()

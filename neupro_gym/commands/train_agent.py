@@ -1,8 +1,8 @@
-"""Train PPO or PPO-Lagrangian on a gymnasium env that reports a per-step cost in
-``info["cost"]`` (our wrapped tasks, or any Safety-Gymnasium-style env). RUN_DIR gets
-``config.json``, ``model.zip``, SB3's ``progress.csv`` (return, ``safety/ep_cost``,
-``safety/lambda``, ``rules/<rule>/...``) and ``events.jsonl`` (one line per step and rule whose
-cost passed the threshold, with its explanation)."""
+"""Train PPO or PPO-Lagrangian on a gymnasium env that reports a per-step cost in ``info["cost"]``
+(our wrapped tasks, or any Safety-Gymnasium-style env). RUN_DIR gets ``config.json``, the agent
+as ``agent.safetensors`` and ``agent.json`` (no pickle), SB3's ``progress.csv`` (return,
+``safety/ep_cost``, ``safety/lambda``, ``rules/<rule>/...``) and ``events.jsonl`` (one line per
+step and rule whose cost passed the threshold, with its explanation)."""
 
 from __future__ import annotations
 

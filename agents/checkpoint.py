@@ -1,0 +1,138 @@
+"""Agent checkpoints without pickle: the policy's and the multipliers' tensors as safetensors,
+the spaces and shapes as JSON.
+
+SB3's ``model.zip`` deserialises parts of itself with cloudpickle, so loading a shared run could
+run code. A run folder holds ``agent.safetensors`` and ``agent.json`` instead; loading builds the
+policy from the recorded spaces and reads only tensors. A folder with only a ``model.zip`` is
+refused, never opened. The optimiser states are not kept: a checkpoint is for acting and
+evaluating, not for resuming training.
+
+>>> save_agent(model, "runs/lag")  # doctest: +SKIP
+>>> policy, multipliers = load_agent("runs/lag")  # doctest: +SKIP
+>>> action, _ = policy.predict(observation, deterministic=True)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+WEIGHTS, SIDECAR = "agent.safetensors", "agent.json"
+FORMAT = "neupro-gym/agent"
+PICKLED = "model.zip"
+
+
+class AgentCheckpointError(ValueError):
+    """A run folder whose agent cannot be loaded safely (missing, damaged, or pickled)."""
+
+
+def save_agent(model, folder: str | Path) -> Path:
+    """Write ``model``'s policy (and multipliers) into ``folder``; returns the weights' path."""
+    from safetensors.torch import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    parts = {"policy": model.policy, "lagrange": getattr(model, "lagrange", None)}
+    tensors = {
+        f"{part}.{key}": value.detach().cpu().contiguous()
+        for part, module in parts.items()
+        if module is not None
+        for key, value in module.state_dict().items()
+    }
+    policy = model.policy
+    meta = {
+        "format": FORMAT,
+        "policy": type(policy).__name__,
+        "n_costs": int(getattr(policy, "n_costs", 0)),
+        "net_arch": policy.net_arch,
+        "observation_space": _space_json(model.observation_space),
+        "action_space": _space_json(model.action_space),
+        "num_timesteps": int(model.num_timesteps),
+        "cost_names": list(getattr(model, "cost_names", [])),
+        "tensors": {k: list(v.shape) for k, v in tensors.items()},
+    }
+    save_file(tensors, str(folder / WEIGHTS))
+    (folder / SIDECAR).write_text(json.dumps(meta, indent=2))
+    return folder / WEIGHTS
+
+
+def load_agent(folder: str | Path):
+    """The policy of a run folder (an SB3 policy: ``predict(obs, deterministic=True)``) and its
+    multiplier tensors (``{}`` for plain PPO); :class:`AgentCheckpointError` otherwise."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from neupro_gym.agents.policy import CostActorCriticPolicy
+
+    folder = Path(folder)
+    if not (folder / SIDECAR).is_file():
+        if (folder / PICKLED).exists():
+            raise AgentCheckpointError(
+                f"{folder}: only a {PICKLED}, which SB3 deserialises with cloudpickle (it can run "
+                f"code); neupro-gym never opens one: train the run again to get {WEIGHTS}"
+            )
+        raise AgentCheckpointError(f"{folder}: no {SIDECAR} (is it a finished run?)")
+    try:
+        meta = json.loads((folder / SIDECAR).read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise AgentCheckpointError(f"{folder / SIDECAR}: not valid JSON ({error})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise AgentCheckpointError(f"{folder / SIDECAR}: not a neupro-gym agent ({FORMAT!r})")
+    try:
+        observation = _space(meta["observation_space"])
+        action = _space(meta["action_space"])
+        policies = {"ActorCriticPolicy": ActorCriticPolicy}
+        policies["CostActorCriticPolicy"] = CostActorCriticPolicy
+        kind = policies[meta["policy"]]
+        extra = {"n_costs": int(meta["n_costs"])} if kind is CostActorCriticPolicy else {}
+        policy = kind(observation, action, lambda _: 0.0, net_arch=meta["net_arch"], **extra)
+    except (KeyError, TypeError, ValueError) as error:
+        raise AgentCheckpointError(f"{folder / SIDECAR}: bad field ({error})") from None
+    try:
+        tensors = load_file(str(folder / WEIGHTS))
+    except (SafetensorError, OSError, ValueError) as error:
+        raise AgentCheckpointError(f"{folder / WEIGHTS}: corrupt or missing ({error})") from None
+    own = {k.removeprefix("policy."): v for k, v in tensors.items() if k.startswith("policy.")}
+    expected = policy.state_dict()
+    wrong = sorted(
+        k
+        for k in expected.keys() | own.keys()
+        if k not in own or k not in expected or own[k].shape != expected[k].shape
+    )
+    if wrong:
+        listed = ", ".join(wrong[:5])
+        raise AgentCheckpointError(f"{folder / WEIGHTS}: tensors do not fit: {listed}")
+    policy.load_state_dict(own)
+    policy.set_training_mode(False)
+    multipliers = {
+        k.removeprefix("lagrange."): v for k, v in tensors.items() if k.startswith("lagrange.")
+    }
+    return policy, multipliers
+
+
+def _space_json(space) -> dict[str, Any]:
+    if isinstance(space, spaces.Box):
+        return {"type": "Box", "low": space.low.tolist(), "high": space.high.tolist(),
+                "dtype": str(space.dtype)}  # fmt: skip
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n)}
+    raise ValueError(f"cannot record a {type(space).__name__} space")
+
+
+def _space(data: dict[str, Any]):
+    if data.get("type") == "Box":
+        if data.get("dtype") not in ("float32", "float64"):
+            raise ValueError(f"a Box of dtype {data.get('dtype')!r}")
+        low = np.asarray(data["low"], dtype=data["dtype"])
+        high = np.asarray(data["high"], dtype=data["dtype"])
+        if low.shape != high.shape or low.ndim != 1 or low.size > 100_000:
+            raise ValueError("observation or action bounds of another shape")
+        return spaces.Box(low, high, dtype=np.dtype(data["dtype"]))
+    if data.get("type") == "Discrete":
+        return spaces.Discrete(int(data["n"]))
+    raise ValueError(f"unknown space {data.get('type')!r}")
