@@ -403,7 +403,7 @@ def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(
     (shared / "config.json").write_text((tmp_path / "run" / "config.json").read_text())
     with zipfile.ZipFile(shared / "model.zip", "w") as archive:
         archive.writestr("data", pickle.dumps(Payload()))
-    with pytest.raises(AgentCheckpointError, match="cloudpickle .* never opens one"):
+    with pytest.raises(AgentCheckpointError, match=r"cloudpickle .* never opens one"):
         load_run(shared)
     assert not marker.exists()
     (shared / SIDECAR).write_text('{"format": "neupro-gym/agent", "policy": "os.system"}')
