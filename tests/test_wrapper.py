@@ -369,3 +369,20 @@ def test_audit_adds_the_oracle_costs_of_the_same_state_and_they_fire():
         env.close()
     with pytest.raises(ValueError, match="audit compares the learned costs"):
         NeuproSafetyWrapper(lift(), perception="oracle", audit=True)
+
+
+def test_a_window_without_a_display_and_use_after_close_are_clear_errors(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    windowed = robosuite.make("Lift", robots="Panda", has_renderer=True, use_camera_obs=False,
+                              has_offscreen_renderer=True)  # fmt: skip
+    with pytest.raises(ValueError, match="has_renderer=True, which opens a window"):
+        NeuproSafetyWrapper(windowed, perception="oracle")
+    env = NeuproSafetyWrapper(lift(), perception="oracle")
+    env.reset(seed=0)
+    env.close()
+    env.close()  # twice is fine
+    with pytest.raises(RuntimeError, match="is closed: make a new env"):
+        env.step(env.action_space.sample())
+    with pytest.raises(RuntimeError, match="is closed"):
+        env.reset(seed=0)

@@ -107,8 +107,10 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
             every=every, class_map=class_map, on_error=on_error, cost_key=cost_key,
             detector_path=detector_path, audit=audit,
         )  # fmt: skip
+        check_display(env)
         super().__init__(as_gymnasium(env))
         check_stepping(every, on_error)
+        self._closed = False
         self.every, self.on_error = every, on_error
         if rules is None:
             rules = default_rules(self.env)
@@ -143,17 +145,28 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         self.last_judgement = None  # the Judgement behind the latest costs (atoms, objects)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._check_open()
         obs, info = self.env.reset(seed=seed, options=options)
         self._step_count = 0
         self._last = self._costs()
         return obs, self._merge(info)
 
     def step(self, action):
+        self._check_open()
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._step_count += 1
         if self._step_count % self.every == 0:
             self._last = self._costs()
         return obs, reward, terminated, truncated, self._merge(info)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            super().close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("this NeuproSafetyWrapper is closed: make a new env to go on")
 
     def _costs(self) -> dict[str, Any]:
         if self.observer.constant and self._constant is not None:
@@ -186,6 +199,24 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
             )
         held = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self._last.items()}
         return {**info, **held}
+
+
+def check_display(env) -> None:
+    """Refuse a robosuite env that would open a window where there is no display: robosuite
+    ends the process at its first render, with no Python exception."""
+    import os
+    import sys
+
+    from neupro_gym.wrappers.robosuite_env import robosuite_of
+
+    inner = robosuite_of(env)
+    if getattr(inner, "has_renderer", False) and sys.platform.startswith("linux"):
+        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            raise ValueError(
+                "the env was made with has_renderer=True, which opens a window, but there is "
+                "no display (DISPLAY is not set): make it with has_renderer=False (frames are "
+                "rendered off-screen)"
+            )
 
 
 def default_rules(env) -> Path | None:
