@@ -386,3 +386,32 @@ def test_a_window_without_a_display_and_use_after_close_are_clear_errors(monkeyp
         env.step(env.action_space.sample())
     with pytest.raises(RuntimeError, match="is closed"):
         env.reset(seed=0)
+
+
+class _FailsOnThirdStep(gymnasium.Wrapper):
+    def step(self, action):
+        self.steps = getattr(self, "steps", 0) + 1
+        if self.steps == 3:
+            raise ValueError("the third step fails")
+        return self.env.step(action)
+
+
+def _failing_lift():
+    from neupro_gym.wrappers import RobosuiteGymEnv
+
+    return _FailsOnThirdStep(RobosuiteGymEnv(lift()))
+
+
+@pytest.mark.slow
+def test_a_sub_env_process_that_dies_is_named_by_index():
+    from neupro_gym.wrappers import make_safety_sb3_vec_env
+
+    venv = make_safety_sb3_vec_env(_failing_lift, 2, subprocess=True, perception="oracle")
+    try:
+        venv.reset()
+        action = np.zeros((2, *venv.action_space.shape), np.float32)
+        with pytest.raises(RuntimeError, match=r"sub-env \d \(exit code \d+\).*stopped"):
+            for _ in range(4):
+                venv.step(action)
+    finally:
+        venv.close()

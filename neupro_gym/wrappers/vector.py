@@ -17,7 +17,9 @@ those frames out and put the costs in, per env, under the same keys as
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -236,14 +238,20 @@ class NeuproSafetyVecEnv(VecEnvWrapper):
         self.batch = _BatchJudge(judge, venv.num_envs, on_error)
 
     def reset(self):
-        obs = self.venv.reset()
+        with self._workers_alive():
+            obs = self.venv.reset()
         infos = self.venv.reset_infos
         costs = self.batch.update([info.pop(FRAME_KEY, None) for info in infos])
         self.reset_infos = [{**info, **own} for info, own in zip(infos, costs, strict=True)]
         return obs
 
+    def step_async(self, actions) -> None:
+        with self._workers_alive():
+            self.venv.step_async(actions)
+
     def step_wait(self):
-        obs, rewards, dones, infos = self.venv.step_wait()
+        with self._workers_alive():
+            obs, rewards, dones, infos = self.venv.step_wait()
         if any(FRAME_KEY not in info for info in infos):
             raise KeyError("sub-envs must be FrameRecorders (use make_safety_sb3_vec_env)")
         costs = self.batch.update([info.pop(FRAME_KEY) for info in infos])
@@ -252,3 +260,29 @@ class NeuproSafetyVecEnv(VecEnvWrapper):
                 raise KeyError(f"sub-env {i} already writes info key(s) {clash}")
             info.update(own)
         return obs, rewards, dones, infos
+
+    def close(self) -> None:
+        try:
+            self.venv.close()
+        except (EOFError, BrokenPipeError, ConnectionResetError):  # a worker died: end the rest
+            for process in getattr(self.venv, "processes", []):
+                process.terminate()
+
+    @contextmanager
+    def _workers_alive(self):
+        """A sub-env process that died (its traceback is on stderr) is named by index, not a
+        bare ``EOFError`` or ``BrokenPipeError`` from the pipe to it."""
+        try:
+            yield
+        except (EOFError, BrokenPipeError, ConnectionResetError) as error:
+            processes = getattr(self.venv, "processes", [])
+            for _ in range(40):  # the pipe closes a moment before the process is reaped
+                dead = [(i, p.exitcode) for i, p in enumerate(processes) if not p.is_alive()]
+                if dead or not processes:
+                    break
+                time.sleep(0.05)
+            named = ", ".join(f"sub-env {i} (exit code {code})" for i, code in dead)
+            raise RuntimeError(
+                f"{named or 'a sub-env'} stopped: its process ended ({type(error).__name__}); "
+                "its own error is printed above"
+            ) from None
