@@ -40,9 +40,11 @@ def test_record_images_hold_rgb_depth_and_one_mask_per_class(occlusion):
     assert images.pixels.shape == (4, len(images.cameras), 4 + k, 32, 32)
     x = images.pixels.float()
     assert x[:, :, :3].min() >= 0 and x[:, :, :3].max() <= 1
-    # metres, not MuJoCo's [0, 1]: agentview looks down on a person at the far end from centimetres
-    assert x[:, :, 3].min() > 0.02 and x[:, :, 3].max() > 1.5 and x[:, :, 3].max() < 10
-    masks = x[:, :, 4:]
+    # metres, not MuJoCo's [0, 1]: agentview looks down on a person at the far end from
+    # centimetres; the background (no floor or walls in the collision passes) is held at 4 m
+    depth, masks = x[:, :, 3], x[:, :, 4:]
+    assert depth.min() > 0.02 and depth.max() > 1.5 and depth.max() <= 4.0
+    assert depth[masks.sum(dim=2) > 0.99].max() < 3.0  # on the objects: the scene's metres
     assert masks.min() >= 0 and masks.sum(dim=2).max() <= 1 + 1e-2  # coverage fractions
     for i, record in enumerate(records[:4]):
         shown = {images.classes[c] for c in range(k) if masks[i, :, c].sum() > 0}

@@ -38,11 +38,14 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from neupro_gym.dataset.manifest import Observation
+from neupro_gym.dataset.manifest import Observation, dataset_file
 from neupro_gym.logic import parse_program
 from neupro_gym.training.data import Dataset, _read_png
 
 DEPTH_SCALE = 1000.0  # depth PNGs hold millimetres
+# depth beyond this (metres) is background: the collision passes draw no floor or walls, so it
+# reads the far plane, which averaged into a downsampled edge pixel would swamp the object's
+MAX_DEPTH = 4.0
 
 
 @dataclass(frozen=True)
@@ -157,9 +160,9 @@ def _view_channels(
         paths = [getattr(observation, kind)[camera] for kind in ("images", "depth", "segmentation")]
     except KeyError:
         raise KeyError(f"{observation.id}: no {camera} frames in the manifest") from None
-    rgb = _read_png(folder / paths[0])[..., 2::-1] / 255.0
-    depth = _read_png(folder / paths[1]) / DEPTH_SCALE
-    labels = _read_png(folder / paths[2]).astype(np.int64)
+    rgb = _read_png(dataset_file(folder, paths[0]))[..., 2::-1] / 255.0
+    depth = np.minimum(_read_png(dataset_file(folder, paths[1])) / DEPTH_SCALE, MAX_DEPTH)
+    labels = _read_png(dataset_file(folder, paths[2])).astype(np.int64)
     # label k is the k-th object of the record; 0 is everything else
     object_class = [0] + [1 + classes.index(o["class"]) for o in observation.objects]
     class_map = torch.tensor(object_class)[torch.from_numpy(labels)]
