@@ -150,9 +150,9 @@ def test_weights_of_another_shape_are_refused(tmp_path):
 def test_features_of_another_version_are_refused(tmp_path):
     folder = _model().save(tmp_path / "m")
     meta = json.loads((folder / SIDECAR).read_text())
-    meta["feature_spec"]["version"] = 0
+    meta["feature_spec"]["version"] = 3
     (folder / SIDECAR).write_text(json.dumps(meta))
-    with pytest.raises(CheckpointError, match="features of version 0"):
+    with pytest.raises(CheckpointError, match="features of version 3"):
         NeuproModel.load(folder)
 
 
