@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -98,6 +99,14 @@ def test_same_seed_same_manifest_and_resume_after_interruption(dataset, tmp_path
     other = GenerationConfig(tasks=("near", "pointing"), n_per_task=3, seed=8, size=96)
     with pytest.raises(DatasetError, match="another config"):
         generate(other, tmp_path / "b", resume=True, progress=False)
+    # another program of the same base name is another config too
+    rules = tmp_path / "rules" / "sim_reason.pl"
+    rules.parent.mkdir()
+    rules.write_text(Path(config.rules).read_text() + "\n% an edit\n")
+    edited = GenerationConfig(tasks=("near", "pointing"), n_per_task=3, seed=7, size=96,
+                              rules=str(rules))  # fmt: skip
+    with pytest.raises(DatasetError, match=r"another config \(program_sha256 differ\)"):
+        generate(edited, tmp_path / "b", resume=True, progress=False)
 
 
 def test_a_used_folder_is_refused_unless_overwrite(tmp_path):
@@ -108,6 +117,13 @@ def test_a_used_folder_is_refused_unless_overwrite(tmp_path):
     generate(config, tmp_path, overwrite=True, progress=False)
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert len(read_manifest(tmp_path)) == 1
+    # --overwrite removes what the generator wrote, not the user's files beside it
+    own = tmp_path / "depth" / "mine.png"
+    own.write_bytes(b"mine")
+    (tmp_path / "features").mkdir()
+    (tmp_path / "features" / "old.safetensors").write_bytes(b"stale")
+    generate(config, tmp_path, overwrite=True, progress=False)
+    assert own.read_bytes() == b"mine" and not (tmp_path / "features").exists()
 
 
 def test_unknown_task_or_camera_lists_the_valid_ones(capsys, tmp_path):

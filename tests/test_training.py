@@ -2,6 +2,7 @@
 
 import json
 
+import cv2
 import pytest
 import torch
 
@@ -170,3 +171,34 @@ def test_a_model_refuses_a_dataset_of_the_other_passes(data):
     model.spec = FeatureSpec(model.spec.cameras, model.spec.size, passes="visual")
     with pytest.raises(DataError, match=r"from 'collision' passes; the model reads 'visual'"):
         dataset.check_cameras(model.spec)
+
+
+def test_the_feature_cache_follows_the_files_and_evaluate_refuses_another_programs_labels(
+    data, tmp_path
+):
+    import shutil
+
+    from neupro_gym.training.data import DataError
+
+    copy = tmp_path / "copy"
+    shutil.copytree(data, copy)
+    dataset = Dataset.open(copy)
+    model = build_model(dataset, TrainConfig())
+    before = feature_table(dataset, model, progress=False)
+    record = dataset.records[0]
+    path = next(iter(record.depth.values()))
+    depth = cv2.imread(str(copy / path), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(copy / path), (depth * 0.9).astype(depth.dtype))  # the PNG rewritten
+    after = feature_table(Dataset.open(copy), model, progress=False)
+    assert not torch.equal(before.unary, after.unary)  # computed anew, not the stale cache
+    # labels of another program: refused, naming the rule; relabelled with --rules
+    lines = (copy / "manifest.jsonl").read_text().splitlines()
+    flipped = []
+    for line in lines:
+        entry = json.loads(line)
+        entry["labels"]["close"] = 1 - entry["labels"]["close"]
+        flipped.append(json.dumps(entry))
+    (copy / "manifest.jsonl").write_text("\n".join(flipped) + "\n")
+    with pytest.raises(DataError, match=r"another program than the model's: close \(\d+ records"):
+        evaluate_model(model, copy, progress=False)
+    assert evaluate_model(model, copy, progress=False, relabelled=True)["all_tasks"]["n"] > 0
