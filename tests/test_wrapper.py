@@ -403,15 +403,22 @@ def _failing_lift():
 
 
 @pytest.mark.slow
-def test_a_sub_env_process_that_dies_is_named_by_index():
+def test_a_sub_env_that_fails_is_named_with_its_error_and_a_dead_one_by_index():
     from neupro_gym.wrappers import make_safety_sb3_vec_env
 
     venv = make_safety_sb3_vec_env(_failing_lift, 2, subprocess=True, perception="oracle")
     try:
         venv.reset()
         action = np.zeros((2, *venv.action_space.shape), np.float32)
-        with pytest.raises(RuntimeError, match=r"sub-env \d \(exit code \d+\).*stopped"):
+        with pytest.raises(RuntimeError, match=r"sub-env [01]: its env's step failed: "
+                           r"ValueError: the third step fails"):  # fmt: skip
             for _ in range(4):
                 venv.step(action)
+        venv.close()
+        venv = make_safety_sb3_vec_env(_lift_factory, 2, subprocess=True, perception="oracle")
+        venv.reset()
+        venv.venv.processes[1].kill()  # a worker killed from outside
+        with pytest.raises(RuntimeError, match=r"sub-env 1 \(exit code -9\) stopped"):
+            venv.step(action)
     finally:
         venv.close()

@@ -35,11 +35,17 @@ from neupro_gym.wrappers.safety import NeuproSafetyError, as_gymnasium, percepti
 FRAME_KEY = "neupro_frame"
 
 
+class SubEnvError(RuntimeError):
+    """A sub-env's own ``step`` failed in its worker (carried to the parent with its text)."""
+
+
 class FrameRecorder(gymnasium.Wrapper):
     """Puts the env's :class:`~neupro_gym.perception.Frame` in ``info["neupro_frame"]`` at
     reset and every ``every``-th step (``None`` in between), for a batched judge to read.
 
-    The arguments after ``env`` are :class:`Observer`'s.
+    The arguments after ``env`` are :class:`Observer`'s. An exception from the env's own
+    ``step`` does not end its worker process: it travels in ``info`` as a :class:`SubEnvError`,
+    and the batched judge raises it naming the sub-env.
     """
 
     def __init__(
@@ -54,16 +60,20 @@ class FrameRecorder(gymnasium.Wrapper):
     ) -> None:
         super().__init__(as_gymnasium(env))
         self.observer = Observer(self.env, program, perception, view_spec, class_map, camera)
-        self.every, self._steps = every, 0
+        self.every, self._steps, self._obs = every, 0, None
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self._steps = 0
+        self._steps, self._obs = 0, obs
         return obs, {**info, FRAME_KEY: self._frame()}
 
     def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self._steps += 1
+        try:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        except Exception as error:  # not done: the vector env must not reset it before we raise
+            failed = SubEnvError(f"{type(error).__name__}: {error}")
+            return self._obs, 0.0, False, False, {FRAME_KEY: failed}
+        self._steps, self._obs = self._steps + 1, obs
         frame = self._frame() if self._steps % self.every == 0 else None
         return obs, reward, terminated, truncated, {**info, FRAME_KEY: frame}
 
@@ -82,6 +92,9 @@ class _BatchJudge:
         self.last: list[dict[str, Any]] = [{} for _ in range(num_envs)]
 
     def update(self, frames: Sequence[Any]) -> list[dict[str, Any]]:
+        for i, frame in enumerate(frames):
+            if isinstance(frame, SubEnvError):
+                raise SubEnvError(f"sub-env {i}: its env's step failed: {frame}") from None
         fresh = [i for i, f in enumerate(frames) if f is not None]
         good = [i for i in fresh if not isinstance(frames[i], Exception)]
         for i in fresh:
@@ -275,6 +288,7 @@ class NeuproSafetyVecEnv(VecEnvWrapper):
         try:
             yield
         except (EOFError, BrokenPipeError, ConnectionResetError) as error:
+            self.venv.waiting = False  # no answer is coming: close() must not wait for one
             processes = getattr(self.venv, "processes", [])
             for _ in range(40):  # the pipe closes a moment before the process is reaped
                 dead = [(i, p.exitcode) for i, p in enumerate(processes) if not p.is_alive()]
