@@ -331,7 +331,8 @@ def test_a_manifest_path_may_not_leave_the_dataset_through_a_link(dataset, tmp_p
         read_manifest(copy)
 
 
-def test_sigterm_stops_every_worker_keeps_whole_lines_and_resume_finishes(tmp_path):
+@pytest.mark.parametrize("stop", ["SIGTERM", "SIGINT"])
+def test_a_stop_signal_ends_every_worker_keeps_whole_lines_and_resume_finishes(tmp_path, stop):
     import os
     import signal
     import subprocess
@@ -353,7 +354,7 @@ def test_sigterm_stops_every_worker_keeps_whole_lines_and_resume_finishes(tmp_pa
     children = subprocess.run(["pgrep", "-P", str(run.pid)], capture_output=True, text=True)
     workers = [int(p) for p in children.stdout.split()]
     assert workers, "no worker processes"
-    run.send_signal(signal.SIGTERM)
+    run.send_signal(getattr(signal, stop))
     _, err = run.communicate(timeout=60)
     assert run.returncode == 130 and b"--resume to continue" in err and b"Traceback" not in err
 

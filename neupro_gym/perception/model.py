@@ -85,6 +85,8 @@ class NeuproModel(nn.Module):
             CropEncoder(len(self.spec.cameras)) if rgb else None,
         )
         self.reasoner = GraphReasoner(program, gamma, softor)
+        names = self.spec.unary_names()  # each camera's "seen" feature: is the object in view
+        self._seen_columns = [names.index(f"{c}.seen") for c in self.spec.cameras]
         self.grounder = Grounder(program)
         self.unknown: list[dict[str, str | None]] = []
         self.metadata: dict = {}  # the checkpoint's sidecar, once loaded
@@ -191,8 +193,11 @@ class NeuproModel(nn.Module):
         # an object no camera shows has no geometry (zeros: it would sit at the world origin),
         # so nothing is perceived of it: its atoms are false (robosuite parks the objects a
         # single-object PickPlace or NutAssembly does not use out of every view)
-        seen = [self.spec.unary_names().index(f"{c}.seen") for c in self.spec.cameras]
-        visible = unary[:, seen].amax(1) > 0 if len(unary) else torch.zeros(0, dtype=torch.bool)
+        visible = (
+            unary[:, self._seen_columns].amax(1) > 0
+            if len(unary)
+            else torch.zeros(0, dtype=torch.bool)
+        )
         hidden = torch.zeros(len(logits), dtype=torch.bool)
         for k in range(args.shape[1]):
             column = flat[:, k]
