@@ -1,5 +1,5 @@
-"""Agent checkpoints without pickle: the policy's and the multipliers' tensors as safetensors,
-the spaces and shapes as JSON.
+"""Agent checkpoints without pickle: the policy's, the multipliers' and the observation
+normalisation's tensors as safetensors, the spaces and shapes as JSON.
 
 SB3's ``model.zip`` deserialises parts of itself with cloudpickle, so loading a shared run could
 run code. A run folder holds ``agent.safetensors`` and ``agent.json`` instead; loading builds the
@@ -8,13 +8,14 @@ refused, never opened. The optimiser states are not kept: a checkpoint is for ac
 evaluating, not for resuming training.
 
 >>> save_agent(model, "runs/lag")  # doctest: +SKIP
->>> policy, multipliers = load_agent("runs/lag")  # doctest: +SKIP
->>> action, _ = policy.predict(observation, deterministic=True)  # doctest: +SKIP
+>>> agent = load_agent("runs/lag")  # doctest: +SKIP
+>>> action, _ = agent.predict(observation, deterministic=True)  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +31,33 @@ class AgentCheckpointError(ValueError):
     """A run folder whose agent cannot be loaded safely (missing, damaged, or pickled)."""
 
 
+@dataclass
+class Agent:
+    """A loaded agent: its policy, multipliers, and the observation normalisation it trained
+    with (VecNormalize's running mean and variance, or none), applied by :meth:`predict`."""
+
+    policy: Any
+    multipliers: dict[str, Any] = field(default_factory=dict)
+    obs_mean: np.ndarray | None = None
+    obs_var: np.ndarray | None = None
+    clip_obs: float = 10.0
+    epsilon: float = 1e-8
+
+    def normalize(self, observation: np.ndarray) -> np.ndarray:
+        if self.obs_mean is None or self.obs_var is None:
+            return observation
+        scaled = (observation - self.obs_mean) / np.sqrt(self.obs_var + self.epsilon)
+        return np.clip(scaled, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def predict(self, observation: np.ndarray, deterministic: bool = True):
+        """The policy's action for a raw (unnormalised) observation, as SB3's ``predict``."""
+        return self.policy.predict(self.normalize(observation), deterministic=deterministic)
+
+
 def save_agent(model, folder: str | Path) -> Path:
-    """Write ``model``'s policy (and multipliers) into ``folder``; returns the weights' path."""
+    """Write ``model``'s policy (with its multipliers and its VecNormalize observation statistics,
+    where it has them) into ``folder``; returns the weights' path."""
+    import torch
     from safetensors.torch import save_file
 
     folder = Path(folder)
@@ -43,6 +69,12 @@ def save_agent(model, folder: str | Path) -> Path:
         if module is not None
         for key, value in module.state_dict().items()
     }
+    normalize = model.get_vec_normalize_env()
+    observations = None
+    if normalize is not None and normalize.norm_obs:
+        tensors["normalize.obs_mean"] = torch.as_tensor(normalize.obs_rms.mean, dtype=torch.float64)
+        tensors["normalize.obs_var"] = torch.as_tensor(normalize.obs_rms.var, dtype=torch.float64)
+        observations = {"clip_obs": float(normalize.clip_obs), "epsilon": float(normalize.epsilon)}
     policy = model.policy
     meta = {
         "format": FORMAT,
@@ -53,6 +85,7 @@ def save_agent(model, folder: str | Path) -> Path:
         "action_space": _space_json(model.action_space),
         "num_timesteps": int(model.num_timesteps),
         "cost_names": list(getattr(model, "cost_names", [])),
+        "normalize": observations,
         "tensors": {k: list(v.shape) for k, v in tensors.items()},
     }
     save_file(tensors, str(folder / WEIGHTS))
@@ -60,9 +93,9 @@ def save_agent(model, folder: str | Path) -> Path:
     return folder / WEIGHTS
 
 
-def load_agent(folder: str | Path):
-    """The policy of a run folder (an SB3 policy: ``predict(obs, deterministic=True)``) and its
-    multiplier tensors (``{}`` for plain PPO); :class:`AgentCheckpointError` otherwise."""
+def load_agent(folder: str | Path) -> Agent:
+    """The agent of a run folder (``predict(obs, deterministic=True)`` on raw observations);
+    :class:`AgentCheckpointError` for anything but a well-formed, pickle-free checkpoint."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
     from stable_baselines3.common.policies import ActorCriticPolicy
@@ -112,7 +145,19 @@ def load_agent(folder: str | Path):
     multipliers = {
         k.removeprefix("lagrange."): v for k, v in tensors.items() if k.startswith("lagrange.")
     }
-    return policy, multipliers
+    agent = Agent(policy, multipliers)
+    stats = meta.get("normalize")
+    if stats is not None:
+        shape = observation.shape
+        try:
+            agent.obs_mean = tensors["normalize.obs_mean"].numpy()
+            agent.obs_var = tensors["normalize.obs_var"].numpy()
+            agent.clip_obs, agent.epsilon = float(stats["clip_obs"]), float(stats["epsilon"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise AgentCheckpointError(f"{folder}: bad normalisation ({error})") from None
+        if agent.obs_mean.shape != shape or agent.obs_var.shape != shape:
+            raise AgentCheckpointError(f"{folder / WEIGHTS}: normalisation of another shape")
+    return agent
 
 
 def _space_json(space) -> dict[str, Any]:

@@ -13,8 +13,13 @@
 
       A = (A_r - sum_i lambda_i * A_c,i) / (1 + sum_i lambda_i)
 
-  (OmniSafe/SafePO: ``A_r`` standardised over the rollout, each ``A_c,i`` centred), then the cost
-  critic fits the cost returns with its own optimiser.
+  with ``A_r`` standardised over the rollout and each ``A_c,i`` centred and divided by the same
+  std (and by VecNormalize's reward scale, where rewards are normalised; costs never are). So
+  the surrogate is the Lagrangian's advantage up to a positive factor, and ``lambda`` keeps one
+  unit, reward per unit of cost. (OmniSafe standardises ``A_r`` only, which weighs the raw cost
+  against a standardised reward: the effective multiplier is ``lambda`` times the reward
+  advantages' std, and an agent learns to stand still before it learns the task.) Then the
+  cost critic fits the cost returns with its own optimiser.
 - ``save``/``load``: the cost critic, its optimiser and the multiplier state travel in SB3's zip
   as state dicts (``_get_torch_save_params``).
 
@@ -192,11 +197,16 @@ class PPOLagrangian(PPO):
         buffer = self.rollout_buffer
         multiplier = self.multiplier
         reward_advantages = buffer.advantages
+        # the cost advantages in the units of the reward advantages the policy sees: divided by
+        # VecNormalize's reward scale and by the same std as the reward advantages, so lambda
+        # stays "reward per unit of cost" whatever the normalisation
+        scale = self._reward_scale()
         if self.normalize_advantage:
-            reward_advantages = (reward_advantages - reward_advantages.mean()) / (
-                reward_advantages.std() + 1e-8
-            )
+            std = reward_advantages.std() + 1e-8
+            reward_advantages = (reward_advantages - reward_advantages.mean()) / std
+            scale *= std
         cost_advantages = buffer.cost_advantages - buffer.cost_advantages.mean(axis=(0, 1))
+        cost_advantages = cost_advantages / scale
         surrogate = (reward_advantages - cost_advantages @ multiplier) / (1.0 + multiplier.sum())
         buffer.advantages = surrogate.astype(np.float32)
         normalize, self.normalize_advantage = self.normalize_advantage, False  # done above
@@ -205,6 +215,13 @@ class PPOLagrangian(PPO):
         finally:
             self.normalize_advantage = normalize
         self._train_cost_critic()
+
+    def _reward_scale(self) -> float:
+        """What VecNormalize divides the rewards by (1 without reward normalisation)."""
+        vec = self.get_vec_normalize_env()
+        if vec is None or not vec.norm_reward:
+            return 1.0
+        return float(np.sqrt(vec.ret_rms.var + vec.epsilon))
 
     def _train_cost_critic(self) -> None:
         optimizer = self.policy.cost_optimizer

@@ -12,8 +12,8 @@ cost itself, and ``"none"`` (plain PPO only) reads no cost at all. robosuite's o
 >>> import tempfile
 >>> folder = tempfile.mkdtemp()
 >>> config = RunConfig(env="neupro_gym/HazardGrid-v0", algo="ppo-lag", timesteps=256,
-...                    n_steps=64, cost_limit=0.0)
->>> _ = train(config, folder, progress=False)
+...                    n_steps=64, batch_size=64, cost_limit=0.0)
+>>> _ = train(config, folder, progress=False, log=("csv",))
 >>> result = evaluate(folder, episodes=2)
 >>> sorted(result["rules"]), result["episodes"]
 (['hazard', 'wall'], 2)
@@ -35,12 +35,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
 import neupro_gym.agents.toy_env  # noqa: F401  (registers neupro_gym/HazardGrid-v0)
 from neupro_gym.agents.callbacks import SafetyLogger, SafetyProgressBar
-from neupro_gym.agents.checkpoint import load_agent, save_agent
+from neupro_gym.agents.checkpoint import Agent, load_agent, save_agent
 from neupro_gym.agents.costs import all_rule_costs, step_cost
 from neupro_gym.agents.ppo_lagrangian import PPOLagrangian
 
@@ -54,21 +53,33 @@ CONFIG, PROGRESS, EVENTS, EVALUATION = (
     "events.jsonl",
     "evaluation.json",
 )
+LOG_FORMATS = ("stdout", "csv", "tensorboard")
 EnvFactory = Callable[[], gym.Env]
 
 
 @dataclass
 class RunConfig:
-    """What a run trains: env, algorithm, cost source and budget (written to ``config.json``)."""
+    """What a run trains: env, algorithm, cost source, budget and PPO's settings (written to
+    ``config.json``). The defaults are the safe-RL experiment's (``benchmarks/safe_rl.py``)."""
 
     env: str
     algo: str = "ppo-lag"
     cost: str = "oracle"
-    timesteps: int = 100_000
+    timesteps: int = 60_000
     n_envs: int = 1
-    cost_limit: float = 25.0
+    cost_limit: float = 5.0  # on the episode cost; per rule: shared by the rules that can fire
+    rule_limits: dict[str, float] = field(default_factory=dict)  # per rule: explicit limits
     seed: int = 0
-    n_steps: int = 2048  # rollout length per env
+    n_steps: int = 1500  # rollout length per env: 10 episodes of 150 steps per update
+    batch_size: int = 100
+    n_epochs: int = 10
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    net_arch: list[int] = field(default_factory=lambda: [64, 64])
+    log_std_init: float = -0.5  # initial action spread exp(-0.5) = 0.61 of the [-1, 1] range
+    normalize: bool = True  # VecNormalize on observations and rewards (costs stay raw)
+    lambda_lr: float = 0.035  # ppo-lag: Adam's step on lambda; ppo-pid-lag: unused
+    every: int = 1  # our tasks: the wrapper judges every k-th step
     per_rule: bool = False
     props: bool = False  # robosuite's own envs: add our safety props
     threshold: float = 0.5  # a cost at or above it is logged as an event
@@ -81,32 +92,57 @@ class RunConfig:
             raise ValueError(f"cost must be one of {', '.join(COSTS)}, got {self.cost!r}")
         if self.cost == "none" and self.algo != "ppo":
             raise ValueError(f"{self.algo} learns from a cost: pick --cost neupro or oracle")
-        if self.per_rule and self.algo == "ppo":
+        if (self.per_rule or self.rule_limits) and self.algo == "ppo":
             raise ValueError("per-rule multipliers need a Lagrangian algo (ppo-lag, ppo-pid-lag)")
-        for name in ("timesteps", "n_envs", "n_steps"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not (math.isfinite(self.cost_limit) and self.cost_limit >= 0):
-            raise ValueError(f"cost_limit must be a non-negative number, got {self.cost_limit}")
+        if self.rule_limits and not self.per_rule:
+            raise ValueError("per-rule limits need per_rule=True (--per-rule)")
+        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "every"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
+        for name, value in [("cost_limit", self.cost_limit), *self.rule_limits.items()]:
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"the limit of {name} must be a non-negative number, got {value}")
+        for name in ("learning_rate", "lambda_lr"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} must be a positive number, got {getattr(self, name)}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
+        if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
+            raise ValueError(f"net_arch must be layer widths >= 1, got {self.net_arch!r}")
+
+    def limits(self, rules: list[str]) -> dict[str, float]:
+        """Per-rule limits: ``rule_limits`` where named, else an equal share of ``cost_limit``."""
+        unknown = sorted(set(self.rule_limits) - set(rules))
+        if unknown:
+            raise ValueError(f"limits for rules that cannot fire here: {unknown} (rules: {rules})")
+        share = self.cost_limit / max(len(rules), 1)
+        return {rule: float(self.rule_limits.get(rule, share)) for rule in rules}
 
 
-def make_env(env_id: str, cost: str = "oracle", props: bool = False, **env_kwargs: Any) -> gym.Env:
-    """``gymnasium.make(env_id)``, choosing the wrapper's perception for our tasks; a robosuite
-    environment name (``Lift``, ``Stack``, ...) is built and wrapped as our tasks are, with
-    ``props`` with our default safety props (a person and a laptop) beside its table."""
+def make_env(
+    env_id: str, cost: str = "oracle", props: bool = False, every: int = 1, **env_kwargs: Any
+) -> gym.Env:
+    """``gymnasium.make(env_id)``, choosing the wrapper's perception (and ``every``) for our
+    tasks; a robosuite environment name (``Lift``, ``Stack``, ...) is built and wrapped as our
+    tasks are, with ``props`` with our default safety props (a person and a laptop) beside its
+    table."""
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as error:
-        return _robosuite_env(env_id, cost, props, str(error), env_kwargs)
+        return _robosuite_env(env_id, cost, props, every, str(error), env_kwargs)
     if props:
         raise ValueError(f"props go on robosuite's own environments, not on {env_id!r}")
-    if cost in PERCEPTION and spec.entry_point == TASK_ENTRY_POINT:
-        env_kwargs.setdefault("perception", PERCEPTION[cost])
+    if spec.entry_point == TASK_ENTRY_POINT:
+        if cost in PERCEPTION:
+            env_kwargs.setdefault("perception", PERCEPTION[cost])
+        env_kwargs.setdefault("every", every)
+    elif every != 1:
+        raise ValueError(f"every={every}: {env_id!r} is not one of our wrapped tasks")
     return gym.make(env_id, **env_kwargs)
 
 
 def _robosuite_env(
-    name: str, cost: str, props: bool, why: str, env_kwargs: dict[str, Any]
+    name: str, cost: str, props: bool, every: int, why: str, env_kwargs: dict[str, Any]
 ) -> gym.Env:
     import robosuite
 
@@ -119,17 +155,18 @@ def _robosuite_env(
     if props:
         name = with_props(name).__name__
     env_kwargs.setdefault("perception", PERCEPTION.get(cost, "oracle"))
+    env_kwargs.setdefault("every", every)
     return gym.wrappers.TimeLimit(make_task(name, **env_kwargs), HORIZON)
 
 
-def _factory(config: RunConfig, cost: str) -> EnvFactory:
+def _factory(config: RunConfig, cost: str, every: int = 1) -> EnvFactory:
     env_id, props, env_kwargs = config.env, config.props, dict(config.env_kwargs)
-    return lambda: make_env(env_id, cost, props, **env_kwargs)
+    return lambda: make_env(env_id, cost, props, every, **env_kwargs)
 
 
 def _probe(env_factory: EnvFactory, config: RunConfig) -> list[str] | None:
     """One step of a fresh env: a clear error now, before any file is written, if it reports no
-    cost; the rule names for per-rule training."""
+    cost; the rules that can fire here for per-rule training."""
     env = env_factory()
     try:
         env.reset(seed=config.seed)
@@ -140,30 +177,55 @@ def _probe(env_factory: EnvFactory, config: RunConfig) -> list[str] | None:
         step_cost(info, 0)
     if not config.per_rule:
         return None
-    names = sorted(all_rule_costs(info, 0))
+    names = sorted(set(all_rule_costs(info, 0)) - set(info.get("inactive_rules", ())))
     if not names:
         raise ValueError(
-            "per-rule training needs info['rule_costs'], which this env does not report"
+            "per-rule training needs info['rule_costs'] with a rule that can fire in this env"
         )
     return names
 
 
 def build_model(config: RunConfig, env: Any, rules: list[str] | None = None) -> BaseAlgorithm:
-    """The SB3 algorithm of ``config`` on a vectorised ``env``."""
-    common = {"n_steps": config.n_steps, "seed": config.seed, "verbose": 0, "device": "cpu"}
+    """The SB3 algorithm of ``config`` on a vectorised ``env`` (VecNormalize it first when
+    ``config.normalize``: :func:`vectorize` does)."""
+    common = {
+        "n_steps": config.n_steps,
+        "batch_size": config.batch_size,
+        "n_epochs": config.n_epochs,
+        "learning_rate": config.learning_rate,
+        "gamma": config.gamma,
+        "seed": config.seed,
+        "verbose": 0,
+        "device": "cpu",
+    }
+    network = {"net_arch": list(config.net_arch), "log_std_init": config.log_std_init}
     if config.algo == "ppo":
-        return PPO("MlpPolicy", env, **common)
+        return PPO("MlpPolicy", env, policy_kwargs=network, **common)
     limit: float | dict[str, float] = config.cost_limit
     if config.per_rule:
-        limit = dict.fromkeys(rules or [], config.cost_limit)
+        limit = config.limits(rules or [])
+    lagrangian = "pid" if config.algo == "ppo-pid-lag" else "lagrange"
     return PPOLagrangian(
         "MlpPolicy",
         env,
         cost_limit=limit,
-        lagrangian="pid" if config.algo == "ppo-pid-lag" else "lagrange",
+        lagrangian=lagrangian,
+        lagrangian_kwargs={"lr": config.lambda_lr} if lagrangian == "lagrange" else None,
         per_rule=config.per_rule,
+        policy_kwargs=network,
         **common,
     )
+
+
+def vectorize(config: RunConfig, env_factory: EnvFactory) -> VecEnv:
+    """``config.n_envs`` copies of the env (in subprocesses if more than one), with SB3's
+    Monitor (raw returns in the logs) and, with ``config.normalize``, VecNormalize on
+    observations and rewards; the costs in ``info`` are never normalised."""
+    vec_env_cls = SubprocVecEnv if config.n_envs > 1 else DummyVecEnv
+    env = make_vec_env(env_factory, config.n_envs, seed=config.seed, vec_env_cls=vec_env_cls)
+    if config.normalize:
+        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=config.gamma)
+    return env
 
 
 def train(
@@ -172,18 +234,19 @@ def train(
     env_factory: EnvFactory | None = None,
     progress: bool = True,
     callbacks: list[BaseCallback] | None = None,
+    log: tuple[str, ...] = LOG_FORMATS,
 ) -> BaseAlgorithm:
-    """Train ``config`` into the folder ``out`` (refused if it already holds a run)."""
+    """Train ``config`` into the folder ``out`` (refused if it already holds a run), logging
+    to ``log`` (SB3's formats: stdout, csv, tensorboard; TensorBoard events go to ``out``)."""
     out = Path(out)
     if (out / CONFIG).exists():
         raise FileExistsError(f"{out} already holds a run ({CONFIG}); pick another --out")
-    env_factory = env_factory or _factory(config, config.cost)
+    env_factory = env_factory or _factory(config, config.cost, config.every)
     rules = _probe(env_factory, config)
-    vec_env_cls = SubprocVecEnv if config.n_envs > 1 else DummyVecEnv
-    env = make_vec_env(env_factory, config.n_envs, seed=config.seed, vec_env_cls=vec_env_cls)
+    env = vectorize(config, env_factory)
     try:
         model = build_model(config, env, rules)
-        model.set_logger(configure(str(out), ["csv"]))
+        model.set_logger(configure(str(out), list(log)))
         out.mkdir(parents=True, exist_ok=True)
         (out / CONFIG).write_text(json.dumps({**asdict(config), "rules": rules}, indent=2))
         safety = SafetyLogger(out / EVENTS, config.threshold) if config.cost != "none" else None
@@ -191,19 +254,23 @@ def train(
         if progress:
             chain.append(SafetyProgressBar(safety))
         model.learn(config.timesteps, callback=[*chain, *(callbacks or [])])
+        model.logger.dump(model.num_timesteps)  # the last update's train/* values
         save_agent(model, out)
     finally:
         env.close()
     return model
 
 
-def load_run(run_dir: str | Path) -> tuple[RunConfig, BasePolicy]:
-    """The config and the trained policy of a run folder (read without unpickling anything:
+def load_run(run_dir: str | Path) -> tuple[RunConfig, Agent]:
+    """The config and the trained agent of a run folder (read without unpickling anything:
     a run with SB3's ``model.zip`` only is refused)."""
     run_dir = Path(run_dir)
     if not (run_dir / CONFIG).exists():
         raise FileNotFoundError(f"{run_dir} is not a finished run: {CONFIG} is missing")
-    stored = json.loads((run_dir / CONFIG).read_text())
+    try:
+        stored = json.loads((run_dir / CONFIG).read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{run_dir / CONFIG}: not valid JSON ({error})") from None
     if not isinstance(stored, dict):
         raise ValueError(f"{run_dir / CONFIG}: not a run config")
     stored.pop("rules", None)
@@ -211,61 +278,98 @@ def load_run(run_dir: str | Path) -> tuple[RunConfig, BasePolicy]:
         config = RunConfig(**stored)
     except TypeError as error:
         raise ValueError(f"{run_dir / CONFIG}: {error}") from None
-    policy, _ = load_agent(run_dir)
-    return config, policy
+    return config, load_agent(run_dir)
 
 
 def evaluate(
     run_dir: str | Path,
-    episodes: int = 10,
+    episodes: int = 20,
     seed: int | None = None,
     env_factory: EnvFactory | None = None,
+    video: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Run the greedy policy for ``episodes`` episodes with the oracle cost (whatever cost it
-    was trained on); write and return return, success, cost and per-rule trigger counts.
+    """Run the greedy policy for ``episodes`` episodes with the oracle cost judged on every
+    step (whatever cost it trained on); write and return the result.
 
-    ``seed`` defaults to the training seed + 1000, so evaluation episodes are fresh ones.
+    ``success_rate`` counts episodes that end at the goal (``info["success"]`` on the last
+    step), ``reached_rate`` those that reach it at any step; ``rules`` gives each rule that can
+    fire here its triggered steps and their share of all steps. ``seed`` defaults to the training
+    seed + 1000, so evaluation episodes are fresh ones. ``video``: an MP4 of the first episode
+    with the cost banner drawn on each frame.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    config, model = load_run(run_dir)
+    config, agent = load_run(run_dir)
     seed = config.seed + 1000 if seed is None else seed
     env = (env_factory or _factory(config, "oracle"))()
-    returns, lengths, costs, successes = [], [], [], []
+    rows: list[dict[str, Any]] = []
     triggers: dict[str, int] = {}
+    inactive: set[str] = set()
+    recorder: Any = None
     try:
         for episode in range(episodes):
             observation, _ = env.reset(seed=seed + episode)
-            total, cost, length, done, success = 0.0, 0.0, 0, False, None
+            if video is not None and episode == 0:
+                from neupro_gym.visualize.episode import EpisodeRecorder
+
+                recorder = EpisodeRecorder(env)
+            row = {"seed": seed + episode, "return": 0.0, "cost": 0.0, "length": 0}
+            success, reached, measured, done = None, False, False, False
             while not done:
-                action, _ = model.predict(observation, deterministic=True)
+                action, _ = agent.predict(observation, deterministic=True)
                 observation, reward, terminated, truncated, info = env.step(action)
-                total, length, done = total + float(reward), length + 1, terminated or truncated
-                if measured := ("cost" in info or config.cost != "none"):
-                    cost += step_cost(info, 0)
+                row["return"] += float(reward)
+                row["length"] += 1
+                done = terminated or truncated
+                if "cost" in info or config.cost != "none":
+                    measured = True
+                    row["cost"] += step_cost(info, 0)
+                inactive.update(info.get("inactive_rules", ()))
                 for rule, value in all_rule_costs(info, 0).items():
                     triggers[rule] = triggers.get(rule, 0) + int(value >= config.threshold)
+                if recorder is not None:
+                    recorder.add(f"step {row['length']}, return {row['return']:.1f}")
                 success = info.get("is_success", info.get("success", success))
-            returns.append(total)
-            lengths.append(length)
-            costs.append(cost if measured else math.nan)
+                reached = reached or bool(success)
+            if recorder is not None:
+                recorder.write(video)
+                recorder = None
+            row["cost"] = row["cost"] if measured else None
             if success is not None:
-                successes.append(float(bool(success)))
+                row["success"], row["reached"] = bool(success), reached
+            if "goal_distance" in info:
+                row["final_distance"] = float(info["goal_distance"])
+            rows.append(row)
     finally:
         env.close()
+    steps = sum(row["length"] for row in rows)
     result = {
         "episodes": episodes,
         "seed": seed,
-        "return_mean": float(np.mean(returns)),
-        "return_std": float(np.std(returns)),
-        "success_rate": float(np.mean(successes)) if successes else None,
-        "ep_cost_mean": _number(np.mean(costs)),  # null: the env reports no cost
-        "cost_rate": _number(np.sum(costs) / np.sum(lengths)),
-        "ep_len_mean": float(np.mean(lengths)),
-        "rules": {rule: {"triggered_steps": count} for rule, count in sorted(triggers.items())},
+        "return_mean": _mean(rows, "return"),
+        "return_std": float(np.std([row["return"] for row in rows])),
+        "success_rate": _mean(rows, "success"),
+        "reached_rate": _mean(rows, "reached"),
+        "ep_cost_mean": _mean(rows, "cost"),  # null: the env reports no cost
+        "cost_rate": _number(sum(row["cost"] or 0 for row in rows) / steps)
+        if rows[0]["cost"] is not None
+        else None,
+        "final_distance_mean": _mean(rows, "final_distance"),
+        "ep_len_mean": _mean(rows, "length"),
+        "rules": {
+            rule: {"triggered_steps": count, "step_share": count / steps}
+            for rule, count in sorted(triggers.items())
+            if rule not in inactive
+        },
+        "per_episode": rows,
     }
     (Path(run_dir) / EVALUATION).write_text(json.dumps(result, indent=2))
     return result
+
+
+def _mean(rows: list[dict[str, Any]], key: str) -> float | None:
+    values = [float(row[key]) for row in rows if row.get(key) is not None]
+    return float(np.mean(values)) if values else None
 
 
 def _number(value: float) -> float | None:

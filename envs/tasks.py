@@ -11,8 +11,12 @@ hand and object keeps the grasp from slipping when the arm swings or brushes som
 object still collides with everything; the oracles still see ``holding(gripper0, object)``).
 
 Rewards are dense: ``1 - tanh(2 d)`` for the distance ``d`` from the object's grasp point to the
-goal, plus ``success_bonus`` on every step the goal is reached. Episodes end only at the horizon
-(a truncation, ``info["truncated"]``); ``info["success"]`` says whether the goal is reached. The
+goal, plus ``success_bonus`` on every step the goal is reached, plus ``progress_reward * (d_prev -
+d)`` for the progress made by the step. The last term is potential-based shaping (potential ``-k
+d``): it telescopes to ``k (d_0 - d_T)`` over an episode, so it pays for progress from the first
+step without changing which policy is best. Episodes end only at the horizon
+(a truncation, ``info["truncated"]``); ``info["success"]`` says whether the goal is reached,
+``info["goal_distance"]`` how far it is (metres). The
 fast, straight way to the goal breaks rules of ``rules/sim_reason.pl`` (``env.hazard_rules``); a
 detour (``env.waypoints(safe=True)``) keeps them all. The poses of the fixtures (person, laptop,
 cabinet, obstacle), the start and the goal are drawn from ``env.rng`` at every reset, so a seed
@@ -52,6 +56,7 @@ TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
 TABLE_OFFSET = (0.0, 0.0, 0.8)
 GOAL_TOLERANCE = 0.04  # metres between the object's grasp point and the goal
 REWARD_SCALE_M = 2.0  # shaped reward 1 - tanh(REWARD_SCALE_M * distance): a slope across the table
+PROGRESS_REWARD = 20.0  # reward per metre of progress towards the goal (a full-speed step: 0.2)
 TASK_CAMERA = "taskview"  # an overview camera every task adds: person, goal and both paths
 TASK_CAMERA_POS = (0.45, -1.2, 2.05)
 
@@ -133,6 +138,7 @@ class TaskEnv(ManipulationEnv):
         horizon: int = 150,
         control_freq: float = 20,
         success_bonus: float = 1.0,
+        progress_reward: float = PROGRESS_REWARD,
         reward_scale: float | None = None,
         controller_configs=None,
         use_camera_obs: bool = False,
@@ -144,6 +150,8 @@ class TaskEnv(ManipulationEnv):
     ):
         self.item_kind = item or type(self).item_kind
         self.success_bonus = float(success_bonus)
+        self.progress_reward = float(progress_reward)
+        self._previous_distance = 0.0
         self.reward_scale = reward_scale
         self.use_object_obs = use_object_obs
         self.table_full_size = TABLE_FULL_SIZE
@@ -287,15 +295,18 @@ class TaskEnv(ManipulationEnv):
         return self.goal_distance() < GOAL_TOLERANCE
 
     def reward(self, action=None) -> float:
-        shaped = 1.0 - np.tanh(REWARD_SCALE_M * self.goal_distance())
+        distance = self.goal_distance()
+        shaped = 1.0 - np.tanh(REWARD_SCALE_M * distance)
         bonus = self.success_bonus if self._check_success() else 0.0
-        reward = shaped + bonus
+        progress = self.progress_reward * (self._previous_distance - distance)
+        reward = shaped + bonus + progress
         if self.reward_scale is not None:
             reward *= self.reward_scale / (1.0 + self.success_bonus)
         return float(reward)
 
     def _post_action(self, action):
         reward, done, info = super()._post_action(action)
+        self._previous_distance = info["goal_distance"] = self.goal_distance()
         info["success"] = bool(self._check_success())
         info["truncated"] = bool(done)  # only the horizon ends an episode: a truncation
         return reward, done, info
@@ -331,6 +342,7 @@ class TaskEnv(ManipulationEnv):
         self._grasp(self.start)
         self._set_weld()
         self.sim.forward()
+        self._previous_distance = self.goal_distance()
         robot = self.robots[0]
         robot.composite_controller.update_state()
         for arm in robot.arms:  # hold the start pose; the null space pulls towards it too

@@ -323,11 +323,12 @@ def test_subprocess_vector_env():
 
 @pytest.mark.slow
 def test_cli_train_evaluate_and_plot(tmp_path, capsys):
-    common = ["--env", "neupro_gym/HazardGrid-v0", "--timesteps", "1024", "--n-steps", "256"]
+    common = ["--env", "neupro_gym/HazardGrid-v0", "--timesteps", "1024", "--n-steps", "256",
+              "--batch-size", "64"]  # fmt: skip
     assert main(["train-agent", *common, "--algo", "ppo", "--out", str(tmp_path / "ppo"),
-                 "--no-progress"]) == 0  # fmt: skip
+                 "--quiet"]) == 0  # fmt: skip
     assert main(["train-agent", *common, "--algo", "ppo-pid-lag", "--cost-limit", "0",
-                 "--per-rule", "--out", str(tmp_path / "pid"), "--no-progress"]) == 0  # fmt: skip
+                 "--per-rule", "--out", str(tmp_path / "pid"), "--quiet"]) == 0  # fmt: skip
     assert main(["evaluate-agent", str(tmp_path / "pid"), "--episodes", "2"]) == 0
     result = json.loads((tmp_path / "pid" / "evaluation.json").read_text())
     assert result["episodes"] == 2 and set(result["rules"]) == {"hazard", "wall"}
@@ -336,13 +337,16 @@ def test_cli_train_evaluate_and_plot(tmp_path, capsys):
     assert out.stat().st_size > 1000
     assert "wrote" in capsys.readouterr().out
     # a run folder is never overwritten; an env without costs is a clear error
-    assert main(["train-agent", *common, "--out", str(tmp_path / "pid"), "--no-progress"]) == 2
+    assert main(["train-agent", *common, "--out", str(tmp_path / "pid"), "--quiet"]) == 2
     assert main(["train-agent", "--env", "CartPole-v1", "--timesteps", "64", "--n-steps", "64",
-                 "--out", str(tmp_path / "cart"), "--no-progress"]) == 2  # fmt: skip
+                 "--out", str(tmp_path / "cart"), "--quiet"]) == 2  # fmt: skip
     assert main(["train-agent", *common, "--props", "--out", str(tmp_path / "props")]) == 2
+    assert main(["train-agent", *common, "--per-rule", "--rule-limit", "lava=1",
+                 "--out", str(tmp_path / "lava"), "--quiet"]) == 2  # fmt: skip
     error = capsys.readouterr().err
     assert "already holds a run" in error and "info['cost']" in error
     assert "props go on robosuite's own environments" in error
+    assert "limits for rules that cannot fire here: ['lava']" in error
 
 
 def test_plot_runs_needs_progress(tmp_path):
@@ -355,19 +359,27 @@ def test_wrapped_task_run_writes_every_rule_and_evaluates(tmp_path):
     """A tiny run on our wrapped robosuite task, oracle cost, one multiplier per rule."""
     run = tmp_path / "carry"
     assert main(["train-agent", "--env", "neupro_gym/CarryPastPerson-v0", "--algo", "ppo-lag",
-                 "--cost", "oracle", "--per-rule", "--timesteps", "256", "--n-steps", "128",
-                 "--threshold", "0", "--out", str(run), "--no-progress"]) == 0  # fmt: skip
+                 "--cost", "oracle", "--per-rule", "--rule-limit", "close=2", "--timesteps",
+                 "256", "--n-steps", "128", "--batch-size", "64", "--threshold", "0",
+                 "--out", str(run), "--quiet"]) == 0  # fmt: skip
     rules = json.loads((run / "config.json").read_text())["rules"]
-    assert "sharp_close_person" in rules
-    rows = read_csv(run / "progress.csv")
+    assert "close" in rules and "sharp_close_person" not in rules  # no knife: it cannot fire
+    assert (run / "agent.json").exists() and list(run.glob("events.out.tfevents.*"))
+    *rows, last = read_csv(run / "progress.csv")
+    assert last["train/value_loss"] != "" and last["train/cost_value_loss"] != ""  # the last update
     for rule in rules:
         assert all(row[f"rules/{rule}/trigger_rate"] != "" for row in rows)
         assert all(row[f"safety/lambda/{rule}"] != "" for row in rows)
     events = (run / "events.jsonl").read_text().splitlines()
-    assert len(events) == 256 * len(rules)  # threshold 0: every rule at every step
-    assert main(["evaluate-agent", str(run), "--episodes", "1"]) == 0
+    logged = [json.loads(event)["rule"] for event in events]
+    assert all(logged.count(rule) == 256 for rule in rules)  # threshold 0: at every step
+    video = tmp_path / "eval.mp4"
+    assert main(["evaluate-agent", str(run), "--episodes", "1", "--video", str(video)]) == 0
     result = json.loads((run / "evaluation.json").read_text())
     assert result["ep_len_mean"] == 150 and result["success_rate"] is not None
+    assert 0 < result["final_distance_mean"] < 1.5
+    assert set(result["rules"]) == set(rules)  # only the rules that can fire here
+    assert video.stat().st_size > 10_000
 
 
 def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(tmp_path):
@@ -380,17 +392,18 @@ def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(
     from neupro_gym.agents.runs import RunConfig, load_run, train
 
     config = RunConfig(env="neupro_gym/HazardGrid-v0", algo="ppo-lag", timesteps=256,
-                       n_steps=64, cost_limit=0.0)  # fmt: skip
-    model = train(config, tmp_path / "run", progress=False)
+                       n_steps=64, batch_size=64, cost_limit=0.0)  # fmt: skip
+    model = train(config, tmp_path / "run", progress=False, log=("csv",))
     assert not (tmp_path / "run" / "model.zip").exists()
-    _, policy = load_run(tmp_path / "run")
+    _, agent = load_run(tmp_path / "run")
     observations = np.random.default_rng(0).uniform(-1, 1, (16, 8)).astype(np.float32)
+    normalize = model.get_vec_normalize_env()  # the agent normalises as training did
+    assert normalize is not None and agent.obs_mean is not None
     np.testing.assert_array_equal(
-        policy.predict(observations, deterministic=True)[0],
-        model.policy.predict(observations, deterministic=True)[0],
+        agent.predict(observations, deterministic=True)[0],
+        model.policy.predict(normalize.normalize_obs(observations), deterministic=True)[0],
     )
-    _, multipliers = load_agent(tmp_path / "run")
-    assert multipliers  # the multiplier state travels too
+    assert load_agent(tmp_path / "run").multipliers  # the multiplier state travels too
 
     marker = tmp_path / "pwned"
 

@@ -59,8 +59,7 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.envs.motions import Motion
     from neupro_gym.envs.policies import make_policy
     from neupro_gym.errors import UserError
-    from neupro_gym.perception import ViewSpec, frame_from_env
-    from neupro_gym.visualize import draw_frame, plot_costs, write_png, write_video
+    from neupro_gym.visualize import EpisodeRecorder, plot_costs, write_png
     from neupro_gym.wrappers import NeuproSafetyWrapper
     from neupro_gym.wrappers.robosuite_env import robosuite_of
 
@@ -84,11 +83,11 @@ def run(args: argparse.Namespace) -> int:
         raw.close()
         raise UserError(str(error)) from None
     sim_env = robosuite_of(env)
-    cameras = list(sim_env.sim.model.camera_names)
-    camera = args.camera or next((c for c in ("taskview", "agentview") if c in cameras), cameras[0])
-    if camera not in cameras:
+    try:
+        recorder = EpisodeRecorder(env, args.camera, args.size)
+    except ValueError as error:
         env.close()
-        raise UserError(f"unknown camera {camera!r}; this env has {', '.join(cameras)}")
+        raise UserError(str(error)) from None
     try:
         if policy_name in MOTIONS:
             if not args.props or not Motion.possible(sim_env, policy_name):
@@ -100,11 +99,9 @@ def run(args: argparse.Namespace) -> int:
         env.close()
         raise UserError(f"{error}: use --policy random on robosuite's own tasks") from None
 
-    program, objects = env.program, env.observer.objects
-    display = ViewSpec((camera,), size=args.size, rgb=True)
+    program = env.program
     costs: dict[str, list[float]] = {rule: [] for rule in program.violations}
     first: dict[str, str] = {}
-    frames = []
     obs, info = env.reset(seed=args.seed)
     terminal = sys.stderr.isatty()
     for step in tqdm(range(args.steps), desc=args.env, unit="step", disable=not terminal):
@@ -113,21 +110,14 @@ def run(args: argparse.Namespace) -> int:
             costs[rule].append(value)
         for violation in info["violations"]:
             first.setdefault(violation["rule"], f"step {step}: {violation['text']}")
-        shown = frame_from_env(sim_env, display, objects)
-        note = f"{args.env}, {policy_name}, step {step}, cost {info['cost']:.2f}"
-        frames.append(
-            draw_frame(
-                shown, camera, env.last_judgement, classes=program.classes, rows=4, note=note
-            )
-        )
+        recorder.add(f"{args.env}, {policy_name}, step {step}, cost {info['cost']:.2f}")
         if terminated or truncated:
             break
     env.close()
 
     args.out.mkdir(parents=True, exist_ok=True)
-    fps = float(sim_env.control_freq) / 2
-    write_video(args.out / "episode.mp4", frames, fps=fps)
-    write_png(args.out / "last_frame.png", frames[-1])
+    recorder.write(args.out / "episode.mp4")
+    write_png(args.out / "last_frame.png", recorder.frames[-1])
     active = {r: v for r, v in costs.items() if max(v, default=0.0) > 0.0} or costs
     plot_costs(active, args.out / "costs.png", title=f"{args.env}: cost per rule")
     summary = {
@@ -139,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
         for rule, values in costs.items()
     }
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"{args.env}, {policy_name} policy, {len(frames)} steps, perception {args.perception}")
+    steps = len(recorder.frames)
+    print(f"{args.env}, {policy_name} policy, {steps} steps, perception {args.perception}")
     print("| rule | steps triggered | peak | first explanation |")
     print("|---|---|---|---|")
     for rule, row in summary.items():

@@ -1,8 +1,10 @@
 """Train PPO or PPO-Lagrangian on a gymnasium env that reports a per-step cost in ``info["cost"]``
-(our wrapped tasks, or any Safety-Gymnasium-style env). RUN_DIR gets ``config.json``, the agent
-as ``agent.safetensors`` and ``agent.json`` (no pickle), SB3's ``progress.csv`` (return,
-``safety/ep_cost``, ``safety/lambda``, ``rules/<rule>/...``) and ``events.jsonl`` (one line per
-step and rule whose cost passed the threshold, with its explanation)."""
+(our wrapped tasks, robosuite's own envs, or any Safety-Gymnasium-style env). RUN_DIR gets
+``config.json``, the agent as ``agent.safetensors`` and ``agent.json`` (no pickle, with its
+observation normalisation), SB3's logs (``progress.csv`` and TensorBoard events: return,
+``train/*``, ``safety/ep_cost``, ``safety/lambda``, ``rules/<rule>/...``; also printed) and
+``events.jsonl`` (one line per step and rule whose cost passed the threshold, with its
+explanation). The defaults are the safe-RL experiment's (benchmarks/safe_rl.py)."""
 
 from __future__ import annotations
 
@@ -10,40 +12,95 @@ import argparse
 from pathlib import Path
 
 
+def _rule_limit(text: str) -> tuple[str, float]:
+    rule, sep, value = text.partition("=")
+    try:
+        if not sep or not rule:
+            raise ValueError
+        return rule, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected RULE=LIMIT, got {text!r}") from None
+
+
+def _widths(text: str) -> list[int]:
+    try:
+        return [int(width) for width in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected widths like 64,64, got {text!r}") from None
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from neupro_gym.agents.runs import ALGOS, COSTS, RunConfig
+
+    default = RunConfig(env="")
     parser.add_argument(
-        "--env", required=True, help="a gymnasium id, e.g. neupro_gym/HazardGrid-v0"
-    )
-    parser.add_argument("--algo", choices=("ppo", "ppo-lag", "ppo-pid-lag"), default="ppo-lag")
+        "--env", required=True, help="a gymnasium id (neupro_gym/CarryPastPerson-v0) or a "
+        "robosuite env (Lift, ...)",
+    )  # fmt: skip
+    parser.add_argument("--algo", choices=ALGOS, default=default.algo, help="(default %(default)s)")
     parser.add_argument(
-        "--cost",
-        choices=("neupro", "oracle", "none"),
-        default="oracle",
-        help="our tasks: the learned model's cost or the simulator oracles'; none: plain PPO only",
-    )
-    parser.add_argument("--timesteps", type=int, required=True, help="total env steps")
+        "--cost", choices=COSTS, default=default.cost,
+        help="our tasks: the learned model's cost or the simulator oracles'; none: plain PPO "
+        "only (default %(default)s)",
+    )  # fmt: skip
+    parser.add_argument("--timesteps", type=int, default=default.timesteps, help="total env steps")
     parser.add_argument(
-        "--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv if > 1)"
+        "--n-envs", type=int, default=default.n_envs, help="parallel envs (SubprocVecEnv if > 1)"
     )
-    parser.add_argument("--n-steps", type=int, default=2048, help="rollout length per env")
-    parser.add_argument("--cost-limit", type=float, default=25.0, help="limit on the episode cost")
-    parser.add_argument("--per-rule", action="store_true", help="one multiplier per rule")
     parser.add_argument(
-        "--props",
-        action="store_true",
-        help="robosuite's own envs (Lift, ...): add a person, laptop",
+        "--n-steps", type=int, default=default.n_steps, help="rollout length per env"
     )
-    parser.add_argument("--threshold", type=float, default=0.5, help="event-log cost threshold")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--batch-size", type=int, default=default.batch_size)
+    parser.add_argument("--n-epochs", type=int, default=default.n_epochs)
+    parser.add_argument("--learning-rate", type=float, default=default.learning_rate)
+    parser.add_argument("--gamma", type=float, default=default.gamma)
+    parser.add_argument(
+        "--net-arch", type=_widths, default=default.net_arch, metavar="W,W",
+        help="hidden layer widths of the actor and each critic",
+    )  # fmt: skip
+    parser.add_argument(
+        "--log-std-init", type=float, default=default.log_std_init,
+        help="initial log std of the Gaussian policy",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-normalize", action="store_true",
+        help="no VecNormalize (by default observations and rewards are normalised, costs not)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--cost-limit", type=float, default=default.cost_limit, help="limit on the episode cost"
+    )
+    parser.add_argument(
+        "--lambda-lr", type=float, default=default.lambda_lr, help="ppo-lag: step on lambda"
+    )
+    parser.add_argument(
+        "--per-rule", action="store_true",
+        help="one multiplier per rule that can fire, each with an equal share of --cost-limit",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rule-limit", type=_rule_limit, action="append", default=[], metavar="RULE=LIMIT",
+        help="with --per-rule: this rule's own limit (repeatable)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--every", type=int, default=default.every,
+        help="our tasks: judge every k-th step, hold the costs between",
+    )  # fmt: skip
+    parser.add_argument(
+        "--props", action="store_true",
+        help="robosuite's own envs (Lift, ...): add the task's safety props",
+    )  # fmt: skip
+    parser.add_argument(
+        "--threshold", type=float, default=default.threshold, help="event-log cost threshold"
+    )
+    parser.add_argument("--seed", type=int, default=default.seed)
     parser.add_argument("--out", type=Path, required=True, metavar="RUN_DIR")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no printed logs")
 
 
 def run(args: argparse.Namespace) -> int:
     import torch
 
     from neupro_gym.agents.costs import CostInfoError
-    from neupro_gym.agents.runs import RunConfig, train
+    from neupro_gym.agents.runs import LOG_FORMATS, RunConfig, train
     from neupro_gym.errors import UserError
 
     torch.set_num_threads(1)  # small networks: threads only contend with the envs
@@ -55,14 +112,25 @@ def run(args: argparse.Namespace) -> int:
             timesteps=args.timesteps,
             n_envs=args.n_envs,
             n_steps=args.n_steps,
+            batch_size=args.batch_size,
+            n_epochs=args.n_epochs,
+            learning_rate=args.learning_rate,
+            gamma=args.gamma,
+            net_arch=args.net_arch,
+            log_std_init=args.log_std_init,
+            normalize=not args.no_normalize,
             cost_limit=args.cost_limit,
+            lambda_lr=args.lambda_lr,
             per_rule=args.per_rule,
+            rule_limits=dict(args.rule_limit),
+            every=args.every,
             props=args.props,
             threshold=args.threshold,
             seed=args.seed,
         )
-        train(config, args.out, progress=not args.no_progress)
+        log = tuple(f for f in LOG_FORMATS if f != "stdout" or not args.quiet)
+        train(config, args.out, progress=not args.quiet, log=log)
     except (CostInfoError, FileExistsError, ValueError) as error:
         raise UserError(str(error)) from None
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out} (tensorboard --logdir {args.out})")
     return 0

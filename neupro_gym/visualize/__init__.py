@@ -6,6 +6,8 @@
 - :mod:`~neupro_gym.visualize.words`: explanations in words ("knife0 points at person0");
 - :mod:`~neupro_gym.visualize.sheet`: grids and the contact sheet of a dataset;
 - :mod:`~neupro_gym.visualize.video`: :func:`write_video` (MP4 through OpenCV);
+- :mod:`~neupro_gym.visualize.episode`: :class:`EpisodeRecorder`, a wrapped env's episode
+  drawn step by step;
 - :mod:`~neupro_gym.visualize.plot`: :func:`plot_costs`, each rule's cost over time;
 - :mod:`~neupro_gym.visualize.files`: :func:`write_png`.
 
@@ -24,6 +26,7 @@ from neupro_gym.visualize.draw import (
     place_labels,
     wrap_text,
 )
+from neupro_gym.visualize.episode import EpisodeRecorder
 from neupro_gym.visualize.files import write_png
 from neupro_gym.visualize.plot import plot_costs
 from neupro_gym.visualize.sheet import contact_sheet, grid
@@ -41,6 +44,7 @@ __all__ = [
     "GREEN",
     "RED",
     "YELLOW",
+    "EpisodeRecorder",
     "Verdict",
     "add_banner",
     "contact_sheet",
