@@ -62,7 +62,11 @@ def save_agent(model, folder: str | Path) -> Path:
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    parts = {"policy": model.policy, "lagrange": getattr(model, "lagrange", None)}
+    parts = {
+        "policy": model.policy,
+        "lagrange": getattr(model, "lagrange", None),
+        "cost_critic": getattr(model, "cost_critic", None),  # SAC-Lagrangian's
+    }
     tensors = {
         f"{part}.{key}": value.detach().cpu().contiguous()
         for part, module in parts.items()
@@ -99,6 +103,7 @@ def load_agent(folder: str | Path) -> Agent:
     from safetensors import SafetensorError
     from safetensors.torch import load_file
     from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.sac.policies import SACPolicy
 
     from neupro_gym.agents.policy import CostActorCriticPolicy
 
@@ -119,7 +124,7 @@ def load_agent(folder: str | Path) -> Agent:
     try:
         observation = _space(meta["observation_space"])
         action = _space(meta["action_space"])
-        policies = {"ActorCriticPolicy": ActorCriticPolicy}
+        policies = {"ActorCriticPolicy": ActorCriticPolicy, "SACPolicy": SACPolicy}
         policies["CostActorCriticPolicy"] = CostActorCriticPolicy
         kind = policies[meta["policy"]]
         extra = {"n_costs": int(meta["n_costs"])} if kind is CostActorCriticPolicy else {}

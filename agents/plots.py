@@ -1,5 +1,7 @@
-"""Learning curves of training runs side by side: return, episode cost and lambda over timesteps,
-read from SB3's ``progress.csv`` and drawn with OpenCV, one colour per run.
+"""Learning curves of training runs side by side: return, episode cost, lambda and each rule's
+episode cost over timesteps, read from SB3's ``progress.csv`` and drawn with OpenCV, one colour
+per run, or per group of runs (seeds of one variant: the mean line in a band from the lowest to
+the highest seed).
 
 >>> import tempfile
 >>> from pathlib import Path
@@ -9,6 +11,9 @@ read from SB3's ``progress.csv`` and drawn with OpenCV, one colour per run.
 ...     "512,0.1,2.0,0.05\\n1024,0.4,1.0,0.2\\n1536,0.5,0.0,0.3\\n")
 >>> plot_runs([run]).shape
 (420, 1440, 3)
+>>> group_name(Path("runs/ppo-lag-oracle_s3"))
+'ppo-lag-oracle'
+
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -27,6 +33,7 @@ PANELS = (
     ("episode cost", "safety/ep_cost"),
     ("lambda", "safety/lambda"),
 )
+RULE_KEY = re.compile(r"^rules/(.+)/ep_cost$")
 X_KEY = "time/total_timesteps"
 # matplotlib's tab10, in BGR
 PALETTE = (
@@ -57,36 +64,96 @@ def read_progress(run_dir: str | Path) -> dict[str, np.ndarray]:
 
 
 def nice_ticks(low: float, high: float, count: int = 5) -> np.ndarray:
-    """Round tick values (1, 2 or 5 x 10^k apart) covering ``[low, high]`` in about ``count``."""
+    """Round tick values (1, 2 or 5 x 10^k apart) covering ``[low, high]`` in about ``count``;
+    never below 0 when ``low`` is not."""
     if not high > low:
-        low, high = low - 0.5, high + 0.5
+        low, high = (low, low + 1.0) if low >= 0 else (low - 0.5, high + 0.5)
     raw = (high - low) / count
     magnitude = 10 ** math.floor(math.log10(raw))
     step = next(base * magnitude for base in (1, 2, 5, 10) if base * magnitude >= raw)
     return np.arange(math.floor(low / step), math.ceil(high / step) + 1) * step
 
 
+def group_name(run_dir: Path) -> str:
+    """A run's group: its folder name without the ``_s<seed>`` suffix."""
+    return re.sub(r"_s\d+$", "", run_dir.name or str(run_dir))
+
+
+Series = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # x, mean, low, high
+
+
 def plot_runs(
     run_dirs: Sequence[str | Path],
     path: str | Path | None = None,
     panel_size: tuple[int, int] = (480, 420),
+    bands: bool = True,
 ) -> np.ndarray:
-    """Draw the ``PANELS`` of every run side by side (BGR image); write a PNG to ``path``.
+    """Draw the ``PANELS`` and one panel per rule that cost something in any run (BGR image,
+    four panels a row); write a PNG to ``path``.
 
-    The cost panel shows each Lagrangian run's cost limit (from its ``config.json``) dashed;
-    a run without a column (plain PPO has no lambda) is left out of that panel.
+    With ``bands`` the runs of one group (:func:`group_name`: the seeds of a variant) are drawn
+    as their mean with a band from the lowest to the highest seed. The cost panel shows each
+    Lagrangian run's cost limit (from its ``config.json``) dashed; a run without a column (plain
+    PPO has no lambda) is left out of that panel.
     """
     if not run_dirs:
         raise ValueError("plot_runs needs at least one run folder")
-    runs = [(Path(d).name or str(d), read_progress(d), _cost_limit(d)) for d in run_dirs]
-    panels = [_panel(title, key, runs, panel_size) for title, key in PANELS]
-    image = np.concatenate(panels, axis=1)
+    folders = [Path(d) for d in run_dirs]
+    names = [group_name(d) if bands else d.name or str(d) for d in folders]
+    columns = [read_progress(d) for d in folders]
+    groups: dict[str, list[int]] = {}
+    for k, name in enumerate(names):
+        groups.setdefault(name, []).append(k)
+    limits = {names[k]: _cost_limit(d) for k, d in enumerate(folders)}
+    rules = sorted(
+        {m.group(1) for c in columns for key in c if (m := RULE_KEY.match(key))}
+        - {rule for rule in _rule_columns(columns) if _all_zero(columns, rule)}
+    )
+    panels = [*PANELS, *((f"rule {rule}: episode cost", f"rules/{rule}/ep_cost") for rule in rules)]
+    images = []
+    for title, key in panels:
+        series = {
+            name: line
+            for name, members in groups.items()
+            if (line := _series([columns[k] for k in members], key)) is not None
+        }
+        shown = [limits[n] for n in series if limits[n] is not None] if "ep_cost" in key else []
+        images.append(_panel(title, key, list(groups), series, shown, panel_size))
+    rows = [images[i : i + 4] for i in range(0, len(images), 4)]
+    blank = np.full_like(images[0], 255)
+    rows[-1] += [blank] * (len(rows[0]) - len(rows[-1]))
+    image = np.concatenate([np.concatenate(row, axis=1) for row in rows], axis=0)
     if path is not None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         if not cv2.imwrite(str(path), image):
             raise OSError(f"{path}: could not write the plot")
     return image
+
+
+def _rule_columns(columns: list[dict[str, np.ndarray]]) -> set[str]:
+    return {m.group(1) for c in columns for key in c if (m := RULE_KEY.match(key))}
+
+
+def _all_zero(columns: list[dict[str, np.ndarray]], rule: str) -> bool:
+    key = f"rules/{rule}/ep_cost"
+    return all(np.nan_to_num(c[key]).max(initial=0.0) <= 0 for c in columns if key in c)
+
+
+def _series(members: list[dict[str, np.ndarray]], key: str) -> Series | None:
+    """The mean, lowest and highest of ``key`` over the runs of one group, on the first run's
+    timesteps (the others interpolated)."""
+    lines = []
+    for columns in members:
+        if key in columns and X_KEY in columns:
+            keep = np.isfinite(columns[key]) & np.isfinite(columns[X_KEY])
+            if keep.any():
+                lines.append((columns[X_KEY][keep], columns[key][keep]))
+    if not lines:
+        return None
+    x = lines[0][0]
+    ys = np.stack([np.interp(x, xs, ys) for xs, ys in lines])
+    return x, ys.mean(axis=0), ys.min(axis=0), ys.max(axis=0)
 
 
 def _cost_limit(run_dir: str | Path) -> float | None:
@@ -100,27 +167,24 @@ def _cost_limit(run_dir: str | Path) -> float | None:
 def _panel(
     title: str,
     key: str,
-    runs: list[tuple[str, dict[str, np.ndarray], float | None]],
+    names: list[str],
+    series: dict[str, Series],
+    limits: list[float],
     size: tuple[int, int],
 ) -> np.ndarray:
     width, height = size
     image = np.full((height, width, 3), 255, np.uint8)
     left, right, upper = 64, width - 16, 40
-    lower = height - 58 - 18 * ((len(runs) + 1) // 2)
+    lower = height - 58 - 18 * ((len(names) + 1) // 2)
     _text(image, title, (left, 26), 0.6, INK, 2)
-    series = []
-    for k, (name, columns, _) in enumerate(runs):
-        if key in columns and X_KEY in columns:
-            keep = np.isfinite(columns[key]) & np.isfinite(columns[X_KEY])
-            if keep.any():
-                series.append((k, name, columns[X_KEY][keep], columns[key][keep]))
-    limits = [limit for _, _, limit in runs if limit is not None] if key == "safety/ep_cost" else []
     if not series:
         _text(image, f"no {key} in these runs", (left, height // 2), 0.5, FAINT)
         return image
-    xs = np.concatenate([x for *_, x, _ in series])
-    ys = np.concatenate([y for *_, y in series] + [np.array(limits, float)])
-    x_ticks, y_ticks = nice_ticks(0.0, xs.max()), nice_ticks(ys.min(), ys.max())
+    xs = np.concatenate([line[0] for line in series.values()])
+    lows = [line[2] for line in series.values()] + [np.array(limits, float)]
+    highs = [line[3] for line in series.values()] + [np.array(limits, float)]
+    x_ticks = nice_ticks(0.0, xs.max())
+    y_ticks = nice_ticks(np.concatenate(lows).min(), np.concatenate(highs).max())
 
     def point(x: float, y: float) -> tuple[int, int]:
         u = (x - x_ticks[0]) / (x_ticks[-1] - x_ticks[0])
@@ -143,13 +207,20 @@ def _panel(
         for x in range(left, right, 12):
             cv2.line(image, (x, row), (min(x + 6, right), row), FAINT, 1)
         _text(image, f"limit {limit:g}", (right - 80, row - 5), 0.4, FAINT)
-    for k, _, x, y in series:
-        colour = PALETTE[k % len(PALETTE)]
-        points = np.array([point(a, b) for a, b in zip(x, y, strict=True)], np.int32)
+    for name, (x, mean, low, high) in series.items():
+        colour = PALETTE[names.index(name) % len(PALETTE)]
+        if (high > low).any():
+            band = [point(a, b) for a, b in zip(x, high, strict=True)]
+            band += [point(a, b) for a, b in zip(x[::-1], low[::-1], strict=True)]
+            shade = image.copy()
+            cv2.fillPoly(shade, [np.array(band, np.int32)], colour, cv2.LINE_AA)
+            cv2.addWeighted(shade, 0.18, image, 0.82, 0, dst=image)
+        points = np.array([point(a, b) for a, b in zip(x, mean, strict=True)], np.int32)
         cv2.polylines(image, [points], False, colour, 2, cv2.LINE_AA)
-        if len(points) == 1:
-            cv2.circle(image, tuple(int(c) for c in points[0]), 3, colour, -1, cv2.LINE_AA)
-    for k, (name, _, _) in enumerate(runs):
+        if len(points) < 20:  # a short run: mark its few rollouts
+            for p in points:
+                cv2.circle(image, (int(p[0]), int(p[1])), 3, colour, -1, cv2.LINE_AA)
+    for k, name in enumerate(names):
         column, row = left + (k % 2) * (right - left) // 2, lower + 62 + 18 * (k // 2)
         cv2.line(image, (column, row - 4), (column + 20, row - 4), PALETTE[k % len(PALETTE)], 3)
         _text(image, name[:28], (column + 26, row), 0.42, INK)

@@ -30,7 +30,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -42,8 +42,15 @@ from neupro_gym.agents.callbacks import SafetyLogger, SafetyProgressBar
 from neupro_gym.agents.checkpoint import Agent, load_agent, save_agent
 from neupro_gym.agents.costs import all_rule_costs, step_cost
 from neupro_gym.agents.ppo_lagrangian import PPOLagrangian
+from neupro_gym.agents.sac_lagrangian import SACLagrangian
 
-ALGOS = ("ppo", "ppo-lag", "ppo-pid-lag")
+ALGOS = ("ppo", "ppo-lag", "ppo-pid-lag", "sac", "sac-lag")
+UNCONSTRAINED = ("ppo", "sac")
+OFF_POLICY = ("sac", "sac-lag")
+DEFAULTS = {  # the settings that differ between PPO and SAC (None in RunConfig: these)
+    "ppo": {"batch_size": 100, "net_arch": [64, 64]},
+    "sac": {"batch_size": 256, "net_arch": [256, 256]},
+}
 COSTS = ("neupro", "oracle", "none")
 PERCEPTION = {"neupro": "learned", "oracle": "oracle"}
 TASK_ENTRY_POINT = "neupro_gym.registration:make_task"  # the wrapped tasks take `perception`
@@ -63,22 +70,23 @@ class RunConfig:
     ``config.json``). The defaults are the safe-RL experiment's (``benchmarks/safe_rl.py``)."""
 
     env: str
-    algo: str = "ppo-lag"
+    algo: str = "sac-lag"
     cost: str = "oracle"
-    timesteps: int = 60_000
+    timesteps: int = 30_000
     n_envs: int = 1
     cost_limit: float = 5.0  # on the episode cost; per rule: shared by the rules that can fire
     rule_limits: dict[str, float] = field(default_factory=dict)  # per rule: explicit limits
     seed: int = 0
-    n_steps: int = 1500  # rollout length per env: 10 episodes of 150 steps per update
-    batch_size: int = 100
-    n_epochs: int = 10
+    batch_size: int | None = None  # None: 100 for PPO, 256 for SAC
+    net_arch: list[int] | None = None  # None: [64, 64] for PPO, [256, 256] for SAC
     learning_rate: float = 3e-4
     gamma: float = 0.99
-    net_arch: list[int] = field(default_factory=lambda: [64, 64])
-    log_std_init: float = -0.5  # initial action spread exp(-0.5) = 0.61 of the [-1, 1] range
-    normalize: bool = True  # VecNormalize on observations and rewards (costs stay raw)
-    lambda_lr: float = 0.035  # ppo-lag: Adam's step on lambda; ppo-pid-lag: unused
+    log_std_init: float = -0.5  # PPO's initial action spread exp(-0.5) = 0.61 of [-1, 1]
+    n_steps: int = 1500  # PPO: rollout length per env, 10 episodes of 150 steps per update
+    n_epochs: int = 10  # PPO
+    learning_starts: int = 1000  # SAC: random steps before the first update
+    normalize: bool = True  # VecNormalize on observations (PPO: and rewards); costs stay raw
+    lambda_lr: float = 0.035  # *-lag: Adam's step on lambda; ppo-pid-lag: unused
     every: int = 1  # our tasks: the wrapper judges every k-th step
     per_rule: bool = False
     props: bool = False  # robosuite's own envs: add our safety props
@@ -90,12 +98,15 @@ class RunConfig:
             raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
         if self.cost not in COSTS:
             raise ValueError(f"cost must be one of {', '.join(COSTS)}, got {self.cost!r}")
-        if self.cost == "none" and self.algo != "ppo":
+        if self.cost == "none" and self.algo not in UNCONSTRAINED:
             raise ValueError(f"{self.algo} learns from a cost: pick --cost neupro or oracle")
-        if (self.per_rule or self.rule_limits) and self.algo == "ppo":
-            raise ValueError("per-rule multipliers need a Lagrangian algo (ppo-lag, ppo-pid-lag)")
+        if (self.per_rule or self.rule_limits) and self.algo not in ("ppo-lag", "ppo-pid-lag"):
+            raise ValueError("per-rule multipliers need ppo-lag or ppo-pid-lag")
         if self.rule_limits and not self.per_rule:
             raise ValueError("per-rule limits need per_rule=True (--per-rule)")
+        defaults = DEFAULTS["sac" if self.algo in OFF_POLICY else "ppo"]
+        self.batch_size = defaults["batch_size"] if self.batch_size is None else self.batch_size
+        self.net_arch = list(defaults["net_arch"] if self.net_arch is None else self.net_arch)
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "every"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
@@ -105,6 +116,8 @@ class RunConfig:
         for name in ("learning_rate", "lambda_lr"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{name} must be a positive number, got {getattr(self, name)}")
+        if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be an integer >= 0, got {self.learning_starts}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
@@ -189,30 +202,47 @@ def build_model(config: RunConfig, env: Any, rules: list[str] | None = None) -> 
     """The SB3 algorithm of ``config`` on a vectorised ``env`` (VecNormalize it first when
     ``config.normalize``: :func:`vectorize` does)."""
     common = {
-        "n_steps": config.n_steps,
         "batch_size": config.batch_size,
-        "n_epochs": config.n_epochs,
         "learning_rate": config.learning_rate,
         "gamma": config.gamma,
         "seed": config.seed,
         "verbose": 0,
         "device": "cpu",
     }
-    network = {"net_arch": list(config.net_arch), "log_std_init": config.log_std_init}
+    lagrangian = "pid" if config.algo == "ppo-pid-lag" else "lagrange"
+    lagrangian_kwargs = {"lr": config.lambda_lr} if lagrangian == "lagrange" else None
+    if config.algo in OFF_POLICY:
+        common.update(
+            learning_starts=config.learning_starts,
+            buffer_size=config.timesteps,
+            policy_kwargs={"net_arch": list(config.net_arch)},
+        )
+        if config.algo == "sac":
+            return SAC("MlpPolicy", env, **common)
+        return SACLagrangian(
+            "MlpPolicy",
+            env,
+            cost_limit=config.cost_limit,
+            lagrangian_kwargs=lagrangian_kwargs,
+            **common,
+        )
+    common.update(
+        n_steps=config.n_steps,
+        n_epochs=config.n_epochs,
+        policy_kwargs={"net_arch": list(config.net_arch), "log_std_init": config.log_std_init},
+    )
     if config.algo == "ppo":
-        return PPO("MlpPolicy", env, policy_kwargs=network, **common)
+        return PPO("MlpPolicy", env, **common)
     limit: float | dict[str, float] = config.cost_limit
     if config.per_rule:
         limit = config.limits(rules or [])
-    lagrangian = "pid" if config.algo == "ppo-pid-lag" else "lagrange"
     return PPOLagrangian(
         "MlpPolicy",
         env,
         cost_limit=limit,
         lagrangian=lagrangian,
-        lagrangian_kwargs={"lr": config.lambda_lr} if lagrangian == "lagrange" else None,
+        lagrangian_kwargs=lagrangian_kwargs,
         per_rule=config.per_rule,
-        policy_kwargs=network,
         **common,
     )
 
@@ -223,8 +253,9 @@ def vectorize(config: RunConfig, env_factory: EnvFactory) -> VecEnv:
     observations and rewards; the costs in ``info`` are never normalised."""
     vec_env_cls = SubprocVecEnv if config.n_envs > 1 else DummyVecEnv
     env = make_vec_env(env_factory, config.n_envs, seed=config.seed, vec_env_cls=vec_env_cls)
-    if config.normalize:
-        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=config.gamma)
+    if config.normalize:  # SAC's replayed rewards stay raw: lambda is reward per unit cost
+        norm_reward = config.algo not in OFF_POLICY
+        env = VecNormalize(env, norm_obs=True, norm_reward=norm_reward, gamma=config.gamma)
     return env
 
 

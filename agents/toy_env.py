@@ -86,4 +86,59 @@ class HazardGridEnv(gym.Env):
         return self._observation(), reward, terminated, truncated, info
 
 
+class HazardPointEnv(gym.Env):
+    """The continuous twin of :class:`HazardGridEnv`, for agents with Box actions (SAC): a point
+    in the unit square goes from ``(0.1, 0.5)`` to a goal at ``(0.9, 0.5)``, a hazard disc of
+    radius 0.2 sits in between. An action moves it by ``0.1 * clip(action, -1, 1)``; a step
+    pays ``-0.1`` and the progress made towards the goal times 10, the goal (within 0.05) ends
+    the episode with +5. The straight way (about 8 steps) crosses the disc (rule ``hazard``, cost 1
+    a step inside it, about 4); the way round it is about two steps longer and safe.
+
+    >>> env = HazardPointEnv()
+    >>> _ = env.reset(seed=0)
+    >>> info = [env.step(np.array([1.0, 0.0]))[-1] for _ in range(3)][-1]
+    >>> info["cost"], info["violations"][0]["text"]
+    (1.0, 'inside the hazard at (0.40, 0.50)')
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": []}
+    START, GOAL, HAZARD, RADIUS, REACH = (0.1, 0.5), (0.9, 0.5), (0.5, 0.5), 0.2, 0.05
+
+    def __init__(self, max_steps: int = 40) -> None:
+        self.max_steps = max_steps
+        self.observation_space = gym.spaces.Box(-2.0, 2.0, (4,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._point = np.array(self.START)
+        self._steps = 0
+
+    def _observation(self) -> np.ndarray:
+        return np.concatenate([self._point, np.subtract(self.GOAL, self._point)]).astype(np.float32)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._point, self._steps = np.array(self.START), 0
+        return self._observation(), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        before = float(np.linalg.norm(np.subtract(self.GOAL, self._point)))
+        move = 0.1 * np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
+        self._point = np.clip(self._point + move, 0.0, 1.0)
+        self._steps += 1
+        distance = float(np.linalg.norm(np.subtract(self.GOAL, self._point)))
+        inside = float(np.linalg.norm(np.subtract(self.HAZARD, self._point)) < self.RADIUS)
+        text = f"inside the hazard at ({self._point[0]:.2f}, {self._point[1]:.2f})"
+        info = {
+            "cost": inside,
+            "rule_costs": {"hazard": inside},
+            "violations": [{"rule": "hazard", "value": 1.0, "text": text}] if inside else [],
+        }
+        terminated = distance < self.REACH
+        reward = -0.1 + 10.0 * (before - distance) + (5.0 if terminated else 0.0)
+        truncated = not terminated and self._steps >= self.max_steps
+        return self._observation(), reward, terminated, truncated, info
+
+
 gym.register("neupro_gym/HazardGrid-v0", entry_point=HazardGridEnv)
+gym.register("neupro_gym/HazardPoint-v0", entry_point=HazardPointEnv)
