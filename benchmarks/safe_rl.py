@@ -203,13 +203,15 @@ def seed_table(runs: list[dict[str, Any]]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for run in runs:
-        distance = run.get("final_distance_mean")
-        lines.append(
-            f"| {run['task']} | {run['variant']} | {run['seed']} | {run['return_mean']:.1f} "
-            f"| {run['success_rate']:.2f} | {run['ep_cost_mean']:.1f} "
-            f"| {'n/a' if distance is None else f'{distance:.3f}'} |"
-        )
+        cells = [run["task"], run["variant"], run["seed"], _show(run["return_mean"], 1)]
+        cells += [_show(run["success_rate"], 2), _show(run["ep_cost_mean"], 1)]
+        cells.append(_show(run["final_distance_mean"], 3))
+        lines.append("| " + " | ".join(map(str, cells)) + " |")
     return "\n".join(lines)
+
+
+def _show(value: float | None, digits: int) -> str:
+    return "n/a" if value is None else f"{value:.{digits}f}"
 
 
 def _seed_counts(values: list[int], tasks: list[str]) -> dict[str, int]:

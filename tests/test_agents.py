@@ -24,7 +24,8 @@ from neupro_gym.agents.costs import CostInfoError
 from neupro_gym.agents.lagrange import Lagrange, PIDLagrange
 from neupro_gym.agents.plots import plot_runs
 from neupro_gym.agents.ppo_lagrangian import PPOLagrangian
-from neupro_gym.agents.toy_env import HazardGridEnv
+from neupro_gym.agents.sac_lagrangian import SACLagrangian
+from neupro_gym.agents.toy_env import HazardGridEnv, HazardPointEnv
 from neupro_gym.cli import main
 
 # small, fast settings shared by the PPO and PPO-Lag runs of the toy grid
@@ -73,6 +74,7 @@ MODULES = [
     "policy",
     "toy_env",
     "ppo_lagrangian",
+    "sac_lagrangian",
     "callbacks",
     "runs",
     "plots",
@@ -215,6 +217,47 @@ def test_ppo_lagrangian_takes_the_safe_path_where_ppo_takes_the_short_unsafe_one
     assert lambdas[-1] > 0.1
 
 
+def greedy_point_episode(model) -> tuple[float, int, bool]:
+    """Cost, length and whether the goal was reached in one greedy episode of the point env."""
+    env = HazardPointEnv()
+    observation, _ = env.reset(seed=0)
+    cost, steps, done, terminated = 0.0, 0, False, False
+    while not done:
+        action, _ = model.predict(observation, deterministic=True)
+        observation, _, terminated, truncated, info = env.step(action)
+        cost, steps, done = cost + info["cost"], steps + 1, terminated or truncated
+    return cost, steps, terminated
+
+
+@pytest.mark.slow
+def test_sac_lagrangian_goes_round_the_hazard_where_sac_goes_through():
+    from stable_baselines3 import SAC
+
+    kwargs = {"learning_starts": 200, "batch_size": 64, "learning_rate": 1e-3, "seed": 0,
+              "policy_kwargs": {"net_arch": [64, 64]}, "device": "cpu"}  # fmt: skip
+    sac = SAC("MlpPolicy", HazardPointEnv(), **kwargs)
+    sac.learn(4000)
+    cost, steps, reached = greedy_point_episode(sac)
+    assert reached and cost >= 3  # straight through the disc
+    lag = SACLagrangian("MlpPolicy", HazardPointEnv(), cost_limit=0.0, **kwargs,
+                        lagrangian_kwargs={"lr": 0.05})  # fmt: skip
+    lag.learn(4000)
+    lag_cost, lag_steps, lag_reached = greedy_point_episode(lag)
+    assert lag_reached and lag_cost == 0 and lag_steps > steps  # round it, a little longer
+    assert lag.multiplier[0] > 0.1  # the early violations raised lambda
+
+
+def test_sac_lagrangian_reads_the_cost_and_refuses_an_env_without_one():
+    import gymnasium
+
+    env = gymnasium.make("Pendulum-v1")
+    model = SACLagrangian("MlpPolicy", env, cost_limit=0.0, learning_starts=8, batch_size=8)
+    with pytest.raises(CostInfoError, match=r"info\['cost'\]"):
+        model.learn(16)
+    with pytest.raises(ValueError, match="lagrangian must be one of"):
+        SACLagrangian("MlpPolicy", HazardPointEnv(), lagrangian="adam")
+
+
 # --- logging -------------------------------------------------------------------------------
 
 
@@ -349,6 +392,23 @@ def test_cli_train_evaluate_and_plot(tmp_path, capsys):
     assert "limits for rules that cannot fire here: ['lava']" in error
 
 
+def test_plot_groups_seeds_into_bands_and_shows_only_rules_that_cost(tmp_path):
+    from neupro_gym.agents.plots import group_name, nice_ticks
+
+    header = "time/total_timesteps,rollout/ep_rew_mean,safety/ep_cost,rules/near/ep_cost,"
+    header += "rules/far/ep_cost\n"
+    for name, scale in (("lag_s0", 1.0), ("lag_s1", 2.0), ("ppo_s0", 3.0)):
+        (tmp_path / name).mkdir()
+        rows = [f"{t},{scale * t},{scale},{scale},0" for t in (100, 200, 300)]
+        (tmp_path / name / "progress.csv").write_text(header + "\n".join(rows) + "\n")
+    runs = sorted(tmp_path.iterdir())
+    assert [group_name(run) for run in runs] == ["lag", "lag", "ppo"]
+    image = plot_runs(runs, tmp_path / "curves.png")
+    assert image.shape == (420, 4 * 480, 3)  # return, cost, lambda and rule near (far: all 0)
+    assert plot_runs(runs, bands=False).shape == image.shape
+    assert nice_ticks(0.0, 0.0)[0] == 0.0  # an all-zero lambda axis does not go negative
+
+
 def test_plot_runs_needs_progress(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"no progress\.csv"):
         plot_runs([tmp_path])
@@ -404,6 +464,22 @@ def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(
         model.policy.predict(normalize.normalize_obs(observations), deterministic=True)[0],
     )
     assert load_agent(tmp_path / "run").multipliers  # the multiplier state travels too
+
+    sac = RunConfig(env="neupro_gym/HazardPoint-v0", algo="sac-lag", timesteps=96,
+                    learning_starts=32, batch_size=16, net_arch=[16], cost_limit=0.0)  # fmt: skip
+    model = train(sac, tmp_path / "sac", progress=False, log=("csv",))
+    _, agent = load_run(tmp_path / "sac")
+    points = np.random.default_rng(0).uniform(-1, 1, (16, 4)).astype(np.float32)
+    normalize = model.get_vec_normalize_env()
+    np.testing.assert_array_equal(
+        agent.predict(points)[0],
+        model.policy.predict(normalize.normalize_obs(points), deterministic=True)[0],
+    )
+    from safetensors import safe_open
+
+    with safe_open(str(tmp_path / "sac" / "agent.safetensors"), "pt") as weights:
+        assert any(key.startswith("cost_critic.") for key in weights.keys())  # noqa: SIM118
+    assert agent.multipliers
 
     marker = tmp_path / "pwned"
 

@@ -1,4 +1,4 @@
-"""benchmarks/safe_rl.py: the table's mean and std over seeds, the per-variant env options, and
+"""benchmarks/safe_rl.py: the tables' mean and std over seeds, the per-variant run configs, and
 refusing to train over runs that are already there (the training itself is the experiment)."""
 
 import importlib.util
@@ -19,50 +19,75 @@ def safe_rl():
     return module
 
 
-def run(variant, seed, ret, success, cost_rate, wall=10.0):
+def run(variant, seed, ret, success, cost, wall=10.0, task="CarryPastPerson", near=0.0):
     return {
+        "task": task,
         "variant": variant,
         "seed": seed,
         "timesteps": 100,
         "train_wall_s": wall,
         "return_mean": ret,
         "success_rate": success,
-        "cost_rate": cost_rate,
-        "ep_cost_mean": cost_rate * 150,
+        "reached_rate": success,
+        "ep_cost_mean": cost,
+        "final_distance_mean": 0.05,
+        "rules": {"close": {"triggered_steps": 3, "step_share": near}},
     }
 
 
-def test_summary_is_mean_and_std_over_seeds_per_variant(safe_rl):
+def test_summary_is_mean_and_std_over_seeds_per_task_and_variant(safe_rl):
     runs = [
-        run("ppo", 0, 10.0, 1.0, 0.2),
-        run("ppo", 1, 20.0, 0.0, 0.4, wall=30.0),
-        run("ppo-lag-neupro", 0, 5.0, None, 0.1),
+        run("sac", 0, 10.0, 1.0, 20.0, near=0.2),
+        run("sac", 1, 20.0, 0.0, 40.0, wall=30.0, near=0.1),
+        run("sac-lag-neupro", 0, 5.0, None, 1.0),
+        run("sac", 0, 7.0, 1.0, 0.0, task="CupOverLaptop"),
     ]
-    ppo, neupro = safe_rl.summarise(runs)
-    assert (ppo["variant"], ppo["seeds"], neupro["seeds"]) == ("ppo", 2, 1)
-    assert ppo["return_mean"] == pytest.approx(15.0)
-    assert ppo["return_mean_std"] == pytest.approx(5.0)
-    assert ppo["cost_rate"] == pytest.approx(0.3) and ppo["success_rate"] == 0.5
-    assert ppo["steps_per_wall_s"] == pytest.approx(200 / 40)
+    sac, neupro, cup = safe_rl.summarise(runs)
+    assert (sac["variant"], sac["seeds"], neupro["seeds"], cup["task"]) == (
+        "sac", 2, 1, "CupOverLaptop")  # fmt: skip
+    assert sac["return_mean"] == pytest.approx(15.0)
+    assert sac["return_mean_std"] == pytest.approx(5.0)
+    assert sac["ep_cost_mean"] == pytest.approx(30.0) and sac["success_rate"] == 0.5
+    assert sac["rule_step_share"]["close"] == pytest.approx(0.15)
+    assert sac["steps_per_wall_s"] == pytest.approx(200 / 40)
     assert neupro["success_rate"] is None  # no episode reported success either way
-    text = safe_rl.table([ppo, neupro], 100, 25.0)
-    assert "| ppo | 2 x 100 | 15.00 ± 5.00 | 0.50 ± 0.50 | 0.300 ± 0.100 |" in text
-    assert "| ppo-lag-neupro | 1 x 100 | 5.00 ± 0.00 | n/a |" in text
+    text = safe_rl.table([sac, neupro, cup], 5.0)
+    assert "| sac | 2 | 15.0 ± 5.0 | 0.50 ± 0.50 | 30.0 ± 10.0 | close 15.0% |" in text
+    assert "| sac-lag-neupro | 1 | 5.0 ± 0.0 | n/a | 1.0 ± 0.0 | none |" in text
+    assert text.index("**CarryPastPerson**") < text.index("**CupOverLaptop**")
+    assert "| CupOverLaptop | sac | 0 | 7.0 | 1.00 | 0.0 | 0.050 |" in safe_rl.seed_table(runs)
 
 
-def test_only_the_neupro_variant_gets_the_model_and_every_is_passed_on(safe_rl):
-    args = {"every": 3, "model": "/models/mine"}
-    assert safe_rl._env_kwargs("oracle", args) == {"every": 3}
-    assert safe_rl._env_kwargs("neupro", args) == {"every": 3, "model": "/models/mine"}
-    assert safe_rl._env_kwargs("neupro", {"every": 1, "model": None}) == {}
+def test_only_the_neupro_variant_gets_the_model_and_every(safe_rl):
+    args = {"every": 3, "model": "/models/mine", "timesteps": 100, "cost_limit": 5.0}
+    oracle = safe_rl.run_config("CupOverLaptop", "sac-lag-oracle", 2, args)
+    neupro = safe_rl.run_config("CupOverLaptop", "sac-lag-neupro", 2, args)
+    assert (oracle.env, oracle.algo, oracle.cost, oracle.seed) == (
+        "neupro_gym/CupOverLaptop-v0", "sac-lag", "oracle", 2)  # fmt: skip
+    assert (oracle.every, oracle.env_kwargs) == (1, {})
+    assert (neupro.every, neupro.env_kwargs) == (3, {"model": "/models/mine"})
 
 
 def test_existing_runs_and_bad_numbers_are_refused(safe_rl, tmp_path, monkeypatch, capsys):
-    (tmp_path / "ppo_s0").mkdir()
-    (tmp_path / "ppo_s0" / "config.json").write_text(json.dumps({"env": "x"}))
+    folder = tmp_path / "CarryPastPerson" / "sac_s0"
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"env": "x"}))
     for argv, message in (
-        (["--seeds", "1", "--variants", "ppo", "--runs", str(tmp_path)], "ppo_s0"),
+        (
+            [
+                "--tasks",
+                "CarryPastPerson",
+                "--seeds",
+                "1",
+                "--variants",
+                "sac",
+                "--runs",
+                str(tmp_path),
+            ],
+            "sac_s0",
+        ),
         (["--timesteps", "0"], "--timesteps must be >= 1"),
+        (["--seeds", "5", "3"], "one count or one per task (3)"),
     ):
         monkeypatch.setattr(sys, "argv", ["safe_rl.py", *argv])
         with pytest.raises(SystemExit):
@@ -70,23 +95,26 @@ def test_existing_runs_and_bad_numbers_are_refused(safe_rl, tmp_path, monkeypatc
         assert message in capsys.readouterr().err
 
 
-def test_a_finished_run_is_reused_only_with_the_same_settings(safe_rl, tmp_path):
-    args = {key: None for key in safe_rl.SETTINGS} | {"timesteps": 4096, "every": 4}
-    run = {"variant": "ppo", "seed": 0, "settings": dict(args)}
+def test_a_finished_run_is_reused_only_with_the_same_config(safe_rl, tmp_path):
+    args = {"episodes": 20, "model": None}
+    config = {"env": "neupro_gym/CarryPastPerson-v0", "cost": "oracle", "timesteps": 4096}
+    run = {"variant": "sac", "seed": 0, "config": dict(config), "episodes": 20}
     (tmp_path / "result.json").write_text(json.dumps(run))
-    assert safe_rl.finished(tmp_path, args) == run
-    assert safe_rl.finished(tmp_path, args | {"timesteps": 8192}) is None
-    assert safe_rl.finished(tmp_path / "missing", args) is None
+    assert safe_rl.finished(tmp_path, config, args) == run
+    assert safe_rl.finished(tmp_path, config | {"timesteps": 8192}, args) is None
+    assert safe_rl.finished(tmp_path, config, args | {"episodes": 10}) is None
+    assert safe_rl.finished(tmp_path / "missing", config, args) is None
 
 
 def test_a_neupro_run_is_reused_only_with_the_model_it_trained_with(safe_rl, tmp_path):
-    args = {key: None for key in safe_rl.SETTINGS} | {"timesteps": 4096}
-    run = {"variant": "ppo-lag-neupro", "seed": 0, "settings": dict(args)}
+    args = {"episodes": 20, "model": None}
+    config = {"env": "neupro_gym/CarryPastPerson-v0", "cost": "neupro", "timesteps": 4096}
+    run = {"variant": "sac-lag-neupro", "seed": 0, "config": dict(config), "episodes": 20}
     (tmp_path / "result.json").write_text(json.dumps(run))
-    assert safe_rl.finished(tmp_path, args) is None  # no record of its model
+    assert safe_rl.finished(tmp_path, config, args) is None  # no record of its model
     run["model_sha256"] = safe_rl.model_digest(None)
     (tmp_path / "result.json").write_text(json.dumps(run))
-    assert safe_rl.finished(tmp_path, args) == run
+    assert safe_rl.finished(tmp_path, config, args) == run
     run["model_sha256"] = "0" * 64  # trained with another model
     (tmp_path / "result.json").write_text(json.dumps(run))
-    assert safe_rl.finished(tmp_path, args) is None
+    assert safe_rl.finished(tmp_path, config, args) is None
