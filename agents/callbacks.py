@@ -7,8 +7,9 @@ the end of every rollout it records through SB3's logger (stdout, CSV, TensorBoa
 - ``safety/ep_cost``: mean episode cost over the last ``stats_window_size`` episodes (the window
   of SB3's ``rollout/ep_rew_mean``);
 - ``rules/<rule>/ep_cost``: the same for each rule's cost;
-- ``rules/<rule>/trigger_rate``: the fraction of this rollout's steps where the rule's cost
-  reached ``threshold``.
+- ``rules/<rule>/trigger_rate``: the fraction of the steps since the logger last wrote (PPO:
+  this rollout; SAC: the episodes since the last log line) where the rule's cost reached
+  ``threshold``.
 
 With ``events`` set it writes one JSON line per (step, rule) whose cost reached ``threshold``:
 ``timestep, env, episode, step, rule, value, text`` (the explanation from ``info["violations"]``,
@@ -65,6 +66,7 @@ class SafetyLogger(BaseCallback):
         self._step = np.zeros(n_envs, dtype=int)
         self._rollout_steps = 0
         self._triggers: defaultdict[str, int] = defaultdict(int)
+        self._window_key: str | None = None  # a key we recorded: gone once the logger writes
         if self.events_path is not None:
             self.events_path.parent.mkdir(parents=True, exist_ok=True)
             self._events = open(self.events_path, "a", encoding="utf-8")  # noqa: SIM115
@@ -75,6 +77,9 @@ class SafetyLogger(BaseCallback):
         return float(np.mean(self._ep_costs)) if self._ep_costs else float("nan")
 
     def _on_step(self) -> bool:
+        if self._window_key is not None and self._window_key not in self.logger.name_to_value:
+            self._rollout_steps, self._window_key = 0, None  # the logger wrote: a new window
+            self._triggers.clear()
         infos: list[dict[str, Any]] = self.locals["infos"]
         dones = self.locals["dones"]
         for i, info in enumerate(infos):
@@ -125,9 +130,8 @@ class SafetyLogger(BaseCallback):
                 mean = np.mean([episode.get(rule, 0.0) for episode in self._ep_rule_costs])
                 self.logger.record(f"rules/{rule}/ep_cost", float(mean))
             rate = self._triggers[rule] / max(self._rollout_steps, 1)
-            self.logger.record(f"rules/{rule}/trigger_rate", rate)
-        self._rollout_steps = 0
-        self._triggers.clear()
+            self._window_key = f"rules/{rule}/trigger_rate"
+            self.logger.record(self._window_key, rate)
         if self._events is not None:
             self._events.flush()
 

@@ -137,6 +137,8 @@ def load_agent(folder: str | Path) -> Agent:
         raise AgentCheckpointError(f"{folder / WEIGHTS}: corrupt or missing ({error})") from None
     own = {k.removeprefix("policy."): v for k, v in tensors.items() if k.startswith("policy.")}
     expected = policy.state_dict()
+    if meta.get("acting_only"):  # an exported agent: the actor's tensors only
+        expected = {k: v for k, v in expected.items() if _acts(meta["policy"], k)}
     wrong = sorted(
         k
         for k in expected.keys() | own.keys()
@@ -145,7 +147,7 @@ def load_agent(folder: str | Path) -> Agent:
     if wrong:
         listed = ", ".join(wrong[:5])
         raise AgentCheckpointError(f"{folder / WEIGHTS}: tensors do not fit: {listed}")
-    policy.load_state_dict(own)
+    policy.load_state_dict(own, strict=not meta.get("acting_only"))
     policy.set_training_mode(False)
     multipliers = {
         k.removeprefix("lagrange."): v for k, v in tensors.items() if k.startswith("lagrange.")
@@ -163,6 +165,36 @@ def load_agent(folder: str | Path) -> Agent:
         if agent.obs_mean.shape != shape or agent.obs_var.shape != shape:
             raise AgentCheckpointError(f"{folder / WEIGHTS}: normalisation of another shape")
     return agent
+
+
+def export_agent(run_dir: str | Path, out: str | Path) -> Path:
+    """Copy a run's agent into ``out`` with only what acting needs (SAC: the actor, none of its
+    critics; PPO's small value heads stay), a fraction of the size for sharing. Returns the
+    weights' path; :func:`load_agent` reads the copy as it reads the run.
+
+    >>> export_agent("runs/sac-lag", "shared/sac-lag")  # doctest: +SKIP
+    """
+    from safetensors.torch import load_file, save_file
+
+    load_agent(run_dir)  # refuse to copy anything that would not load
+    run_dir, out = Path(run_dir), Path(out)
+    meta = json.loads((run_dir / SIDECAR).read_text())
+    tensors = {
+        key: value
+        for key, value in load_file(str(run_dir / WEIGHTS)).items()
+        if not key.startswith(("policy.", "cost_critic."))
+        or (key.startswith("policy.") and _acts(meta["policy"], key.removeprefix("policy.")))
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    save_file(tensors, str(out / WEIGHTS))
+    meta.update(acting_only=True, tensors={k: list(v.shape) for k, v in tensors.items()})
+    (out / SIDECAR).write_text(json.dumps(meta, indent=2))
+    return out / WEIGHTS
+
+
+def _acts(policy: str, key: str) -> bool:
+    """Whether a policy's state-dict entry is needed to act (SAC's critics are not)."""
+    return policy != "SACPolicy" or key.startswith("actor.")
 
 
 def _space_json(space) -> dict[str, Any]:

@@ -49,7 +49,7 @@ UNCONSTRAINED = ("ppo", "sac")
 OFF_POLICY = ("sac", "sac-lag")
 DEFAULTS = {  # the settings that differ between PPO and SAC (None in RunConfig: these)
     "ppo": {"batch_size": 100, "net_arch": [64, 64]},
-    "sac": {"batch_size": 256, "net_arch": [256, 256]},
+    "sac": {"batch_size": 128, "net_arch": [128, 128]},
 }
 COSTS = ("neupro", "oracle", "none")
 PERCEPTION = {"neupro": "learned", "oracle": "oracle"}
@@ -77,8 +77,8 @@ class RunConfig:
     cost_limit: float = 5.0  # on the episode cost; per rule: shared by the rules that can fire
     rule_limits: dict[str, float] = field(default_factory=dict)  # per rule: explicit limits
     seed: int = 0
-    batch_size: int | None = None  # None: 100 for PPO, 256 for SAC
-    net_arch: list[int] | None = None  # None: [64, 64] for PPO, [256, 256] for SAC
+    batch_size: int | None = None  # None: 100 for PPO, 128 for SAC
+    net_arch: list[int] | None = None  # None: [64, 64] for PPO, [128, 128] for SAC
     learning_rate: float = 3e-4
     gamma: float = 0.99
     log_std_init: float = -0.5  # PPO's initial action spread exp(-0.5) = 0.61 of [-1, 1]
@@ -215,7 +215,10 @@ def build_model(config: RunConfig, env: Any, rules: list[str] | None = None) -> 
         common.update(
             learning_starts=config.learning_starts,
             buffer_size=config.timesteps,
-            policy_kwargs={"net_arch": list(config.net_arch)},
+            policy_kwargs={
+                "net_arch": list(config.net_arch),
+                "optimizer_kwargs": {"foreach": True},
+            },
         )
         if config.algo == "sac":
             return SAC("MlpPolicy", env, **common)

@@ -240,6 +240,9 @@ def main() -> None:
     parser.add_argument("--runs", default="build/safe_rl", help="folder of the run folders")
     parser.add_argument("--json", help="write the results here (and PNG curves beside it)")
     parser.add_argument("--resume", action="store_true", help="reuse runs finished in --runs")
+    parser.add_argument(
+        "--ship", metavar="DIR", help="copy every run, its agent export_agent-ed, into DIR"
+    )
     args = parser.parse_args()
     for name in ("timesteps", "every", "episodes", "jobs"):
         if getattr(args, name) < 1:
@@ -311,6 +314,24 @@ def main() -> None:
         settings = {k: v for k, v in options.items() if k != "json"}
         summary = {"settings": settings, "elapsed_wall_s": elapsed, "summary": rows}
         out.write_text(json.dumps({**summary, "runs": runs}, indent=2))
+    if args.ship:
+        for run in runs:
+            ship(Path(run["run"]), run_folder(args.ship, run["task"], run["variant"], run["seed"]))
+        print(f"shipped {len(runs)} runs to {args.ship}")
+
+
+SHIPPED = ("config.json", "evaluation.json", "result.json", "progress.csv")
+
+
+def ship(run: Path, out: Path) -> None:
+    """A run folder to share: its agent without the critics, its config, logs and results."""
+    import shutil
+
+    from neupro_gym.agents.checkpoint import export_agent
+
+    export_agent(run, out)
+    for name in SHIPPED:
+        shutil.copyfile(run / name, out / name)
 
 
 if __name__ == "__main__":

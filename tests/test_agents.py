@@ -448,7 +448,7 @@ def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(
     import pickle
     import zipfile
 
-    from neupro_gym.agents.checkpoint import SIDECAR, AgentCheckpointError, load_agent
+    from neupro_gym.agents.checkpoint import SIDECAR, AgentCheckpointError, export_agent, load_agent
     from neupro_gym.agents.runs import RunConfig, load_run, train
 
     config = RunConfig(env="neupro_gym/HazardGrid-v0", algo="ppo-lag", timesteps=256,
@@ -480,6 +480,10 @@ def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(
     with safe_open(str(tmp_path / "sac" / "agent.safetensors"), "pt") as weights:
         assert any(key.startswith("cost_critic.") for key in weights.keys())  # noqa: SIM118
     assert agent.multipliers
+    shared = export_agent(tmp_path / "sac", tmp_path / "export")  # the actor only: smaller
+    assert shared.stat().st_size < (tmp_path / "sac" / "agent.safetensors").stat().st_size / 3
+    np.testing.assert_array_equal(load_agent(shared.parent).predict(points)[0],
+                                  agent.predict(points)[0])  # fmt: skip
 
     marker = tmp_path / "pwned"
 
