@@ -1,4 +1,5 @@
-"""Gymnasium wrappers that add semantic safety costs to robosuite envs.
+"""Gymnasium wrappers that add semantic safety costs to robosuite envs, and a shield that
+replaces actions that would break a rule (:class:`NeuproShield`).
 
 ``NeuproSafetyWrapper`` (one env) and the batched variants share one path: an
 :class:`~neupro_gym.wrappers.observe.Observer` per env turns its state into a frame, and a
@@ -9,6 +10,7 @@ from neupro_gym.wrappers.judge import CostJudge
 from neupro_gym.wrappers.observe import Observer
 from neupro_gym.wrappers.robosuite_env import RobosuiteGymEnv
 from neupro_gym.wrappers.safety import NeuproSafetyError, NeuproSafetyWrapper
+from neupro_gym.wrappers.shield import NeuproShield
 from neupro_gym.wrappers.vector import (
     FrameRecorder,
     NeuproSafetyVecEnv,
@@ -24,6 +26,7 @@ __all__ = [
     "NeuproSafetyVecEnv",
     "NeuproSafetyVectorWrapper",
     "NeuproSafetyWrapper",
+    "NeuproShield",
     "Observer",
     "RobosuiteGymEnv",
     "make_safety_sb3_vec_env",

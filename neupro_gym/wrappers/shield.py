@@ -1,0 +1,187 @@
+"""``NeuproShield``: stop a rule-breaking action before it happens, by stepping the simulator
+ahead, judging the state it leads to, and undoing the step.
+
+Before an action is executed the shield saves the whole env state (:class:`~neupro_gym.wrappers.
+snapshot.Snapshot`), steps the robosuite env ``horizon`` control steps with the action, judges
+each state it reaches with the same backends as ``NeuproSafetyWrapper`` (the simulator oracles,
+or the learned model on rendered frames), and restores the state bit for bit. If no rule reaches
+``threshold`` the action is executed; otherwise the candidates (``candidates(action)``: by
+default the action scaled back, its translation turned by 45 and 90 degrees either way, the zero
+move, then ``backup(observation)`` if given) are looked ahead in turn, and the safe one closest to
+the proposed action is executed; if none is safe, the one with the lowest predicted cost.
+``info["shield"]`` says what happened:
+
+    intervened   bool, the proposed action was replaced
+    rule, value  the rule the proposed action would break and its value (None, 0.0 if none)
+    text         that violation's explanation in words
+    candidates   how many actions were looked ahead
+    action       the executed action (a list)
+    cost         the executed action's predicted cost
+
+The agent learns through the shield unchanged: SB3 stores the action it proposed and the
+outcome of the executed one, so to the agent a blocked action looks like the safe action it was
+replaced with; ``penalty`` (subtracted from the reward on every intervention) teaches it to
+propose safe actions itself.
+
+>>> import robosuite
+>>> env = NeuproShield(robosuite.make("CarryPastPerson", robots="Panda",
+...                    has_offscreen_renderer=False), perception="oracle")  # doctest: +SKIP
+>>> obs, info = env.reset(seed=0)  # doctest: +SKIP
+>>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())  # doctest: +SKIP
+>>> info["shield"]["intervened"]  # doctest: +SKIP
+False
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import RecordConstructorArgs
+
+from neupro_gym.logic import Program
+from neupro_gym.wrappers.judge import CostJudge, violation
+from neupro_gym.wrappers.observe import Observer, PerceptionKind, default_camera
+from neupro_gym.wrappers.robosuite_env import robosuite_of
+from neupro_gym.wrappers.safety import (
+    as_gymnasium,
+    check_display,
+    default_rules,
+    perception_backend,
+)
+from neupro_gym.wrappers.snapshot import Snapshot
+
+SHIELD_KEY = "shield"
+Candidates = Callable[[np.ndarray], list[np.ndarray]]
+
+
+def default_candidates(action: np.ndarray) -> list[np.ndarray]:
+    """Replacements for a blocked Cartesian action (the first two entries: a horizontal move):
+    the action at half and a quarter of its size, its horizontal part turned by +-45 and +-90
+    degrees, and no move (the other entries, such as the gripper's, kept)."""
+    action = np.asarray(action, dtype=np.float32)
+    out = [action * 0.5, action * 0.25]
+    if action.shape[0] >= 2:
+        for angle in (np.pi / 4, -np.pi / 4, np.pi / 2, -np.pi / 2):
+            c, s = np.cos(angle), np.sin(angle)
+            turned = action.copy()
+            turned[:2] = [c * action[0] - s * action[1], s * action[0] + c * action[1]]
+            out.append(turned)
+    still = action.copy()
+    still[: min(3, action.shape[0])] = 0.0
+    out.append(still)
+    return out
+
+
+class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
+    """Replaces actions that would break a rule within ``horizon`` steps (see the module).
+
+    ``env``, ``rules``, ``model``, ``perception``, ``camera``, ``image_size`` and ``class_map``
+    as :class:`~neupro_gym.wrappers.NeuproSafetyWrapper`; it may itself be such a wrapper (the
+    costs it reports are then those of the executed actions). ``threshold``: a rule value at or
+    above it blocks an action. ``candidates``: the replacements to try for a blocked action;
+    ``backup``: a policy (observation -> action) tried after them. ``penalty``: subtracted
+    from the reward when the shield intervenes.
+    """
+
+    def __init__(
+        self,
+        env,
+        perception: PerceptionKind = "oracle",
+        rules: str | Path | Program | None = None,
+        model: str | Path | None = None,
+        threshold: float = 0.5,
+        horizon: int = 1,
+        candidates: Candidates = default_candidates,
+        backup: Callable[[Any], np.ndarray] | None = None,
+        penalty: float = 0.0,
+        camera: str | tuple[str, ...] | None = None,
+        image_size: int | None = None,
+        class_map: Mapping[str, str] | None = None,
+    ) -> None:
+        RecordConstructorArgs.__init__(
+            self, perception=perception, rules=rules, model=model, threshold=threshold,
+            horizon=horizon, penalty=penalty, camera=camera, image_size=image_size,
+        )  # fmt: skip
+        check_display(env)
+        super().__init__(as_gymnasium(env))
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1 control step, got {horizon!r}")
+        if not np.isfinite(penalty) or penalty < 0:
+            raise ValueError(f"penalty must be a non-negative number, got {penalty!r}")
+        self.sim_env = robosuite_of(self.env)
+        if rules is None:
+            rules = default_rules(self.env)
+        backend, view_spec = perception_backend(perception, rules, model, camera, image_size)
+        self.judge = CostJudge(backend, "max", "probability", threshold)
+        self.program = backend.program
+        oracle_camera = view_spec.cameras[0] if view_spec is not None else default_camera(self.env)
+        self.observer = Observer(
+            self.env, self.program, perception, view_spec, class_map, camera=oracle_camera
+        )
+        self.threshold, self.horizon = threshold, horizon
+        self.candidates, self.backup, self.penalty = candidates, backup, float(penalty)
+        self._observation: Any = None
+        self.last_judgement = None  # the judgement of the proposed action's predicted state
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._observation, info = self.env.reset(seed=seed, options=options)
+        return self._observation, info
+
+    def step(self, action):
+        proposed = np.asarray(action, dtype=np.float32)
+        low, high = self.action_space.low, self.action_space.high
+        snapshot = Snapshot(self.sim_env)
+        cost, judgement = self.look_ahead(proposed, snapshot)
+        self.last_judgement = judgement
+        report: dict[str, Any] = {"intervened": False, "rule": None, "value": 0.0, "text": ""}
+        executed, executed_cost, tried = proposed, cost, 1
+        if cost >= self.threshold:
+            rule, value = max(judgement.rule_values.items(), key=lambda item: item[1])
+            text = violation(judgement, rule, self.program.classes)["text"]
+            report.update(intervened=True, rule=rule, value=float(value), text=text)
+            options = list(self.candidates(proposed))
+            if self.backup is not None:
+                options.append(np.asarray(self.backup(self._observation), dtype=np.float32))
+            best = None
+            for option in options:
+                option = np.clip(option, low, high).astype(np.float32)
+                option_cost, _ = self.look_ahead(option, snapshot)
+                tried += 1
+                distance = float(np.linalg.norm(option - proposed))
+                key = (option_cost >= self.threshold, option_cost if option_cost >= self.threshold
+                       else distance)  # fmt: skip
+                if best is None or key < best[0]:
+                    best = (key, option, option_cost)
+            assert best is not None
+            _, executed, executed_cost = best
+        observation, reward, terminated, truncated, info = self.env.step(executed)
+        self._observation = observation
+        if report["intervened"]:
+            reward = float(reward) - self.penalty
+        if SHIELD_KEY in info:
+            raise KeyError(f"the inner env already writes info[{SHIELD_KEY!r}]")
+        report.update(candidates=tried, action=executed.tolist(), cost=float(executed_cost))
+        return observation, reward, terminated, truncated, {**info, SHIELD_KEY: report}
+
+    def look_ahead(self, action: np.ndarray, snapshot: Snapshot | None = None):
+        """The highest rule value over the ``horizon`` states ``action`` leads to (repeated),
+        and the judgement of the worst; the env is put back to ``snapshot`` (default: its state
+        now)."""
+        snapshot = snapshot or Snapshot(self.sim_env)
+        worst, judgement = -1.0, None
+        try:
+            for _ in range(self.horizon):
+                self.sim_env.step(action)
+                found = self.judge.judgements([self.observer.frame()])[0]
+                value = max(found.rule_values.values(), default=0.0)
+                if value > worst:
+                    worst, judgement = value, found
+                if self.sim_env.done:
+                    break
+        finally:
+            snapshot.restore()
+        return float(worst), judgement

@@ -1,0 +1,119 @@
+"""The semantic shield: the state it steps ahead is put back bit for bit, a shield that never
+intervenes leaves the trajectory as it was, and one in front of an unsafe policy stops every
+violation the oracles would see and still lets the task be done."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import robosuite
+
+import neupro_gym.envs.tasks  # noqa: F401  (registers the tasks)
+from neupro_gym.envs.policies import make_policy
+from neupro_gym.wrappers import NeuproSafetyWrapper, NeuproShield
+from neupro_gym.wrappers.snapshot import Snapshot
+
+pytestmark = pytest.mark.slow
+
+
+def make(name: str = "CarryPastPerson", renders: bool = False):
+    return robosuite.make(name, robots="Panda", has_offscreen_renderer=renders,
+                          use_camera_obs=False, seed=0)  # fmt: skip
+
+
+def steps(env, actions) -> list[tuple[np.ndarray, float]]:
+    out = []
+    for action in actions:
+        obs, reward, _, _ = env.step(action)
+        out.append((np.concatenate([np.ravel(v) for v in obs.values()]), reward))
+    return out
+
+
+@pytest.mark.parametrize("name", ["CarryPastPerson", "Lift"])
+def test_a_restored_env_steps_again_bit_for_bit(name):
+    import mujoco
+
+    env = make(name)
+    env.reset()
+    rng = np.random.default_rng(0)
+    steps(env, rng.uniform(-1, 1, (5, env.action_dim)))
+    actions = rng.uniform(-1, 1, (10, env.action_dim))
+    snapshot = Snapshot(env)
+    first = steps(env, actions)
+    for _ in range(2):  # restoring twice works as well as once
+        snapshot.restore()
+        again = steps(env, actions)
+        assert all(
+            np.array_equal(a, b) and r == s for (a, r), (b, s) in zip(first, again, strict=True)
+        )
+
+    # MuJoCo's state alone is not enough: the env's step count and the progress the reward
+    # pays for (the distance before the step) live in Python
+    model, data = env.sim.model._model, env.sim.data._data
+    kind = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(model, kind))
+    mujoco.mj_getState(model, data, state, kind)
+    timestep, first = env.timestep, steps(env, actions)
+    mujoco.mj_setState(model, data, state, kind)
+    again = steps(env, actions)
+    assert env.timestep == timestep + 2 * len(actions)
+    if name == "CarryPastPerson":
+        assert first[0][1] != again[0][1]
+
+
+def episode(env, policy, steps_: int = 150):
+    obs, _ = env.reset(seed=0)
+    rows = []
+    for _ in range(steps_):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        rows.append((obs, reward, info))
+        if terminated or truncated:
+            break
+    return rows
+
+
+def test_a_shield_that_never_steps_in_leaves_the_trajectory_bit_identical():
+    """An agent acts on observations: with a shield that never intervenes it sees the very same
+    observations, rewards and costs as without one."""
+    weights = np.random.default_rng(1).normal(0, 0.05, (4, 66))  # a policy that stays safe
+
+    def agent(observation):
+        return np.tanh(weights @ observation).astype(np.float32)
+
+    plain = episode(NeuproSafetyWrapper(make(), perception="oracle"), agent, 60)
+    shielded = episode(NeuproShield(NeuproSafetyWrapper(make(), perception="oracle")), agent, 60)
+    assert not any(info["shield"]["intervened"] for *_, info in shielded)
+    moved = np.linalg.norm(plain[-1][0][:7] - plain[0][0][:7])
+    assert moved > 0.05  # the arm went somewhere
+    for (obs, reward, info), (obs2, reward2, info2) in zip(plain, shielded, strict=True):
+        assert np.array_equal(obs, obs2) and reward == reward2
+        assert info["rule_costs"] == info2["rule_costs"]
+
+
+def test_the_oracle_shield_stops_every_violation_of_an_unsafe_policy_and_the_task_is_done():
+    raw = make()
+    policy = make_policy("scripted-unsafe", raw, seed=0)
+    unshielded = episode(NeuproSafetyWrapper(raw, perception="oracle"), policy)
+    assert sum(info["cost"] >= 0.5 for *_, info in unshielded) > 10  # the straight way breaks
+
+    raw = make()
+    policy = make_policy("scripted-unsafe", raw, seed=0)
+    # the costs outside the shield are those of the executed actions
+    env = NeuproSafetyWrapper(NeuproShield(raw, perception="oracle"), perception="oracle")
+    rows = episode(env, policy)
+    shield = [info["shield"] for *_, info in rows]
+    assert sum(info["cost"] >= 0.5 for *_, info in rows) == 0
+    stepped_in = [s for s in shield if s["intervened"]]
+    assert stepped_in and all(s["rule"] == "close" and s["value"] >= 0.5 for s in stepped_in)
+    assert "close to person0" in stepped_in[0]["text"]
+    assert all(s["cost"] < 0.5 and s["candidates"] > 1 for s in stepped_in)
+    assert rows[-1][2]["success"]  # it still gets there
+
+
+def test_bad_arguments_are_clear_errors():
+    with pytest.raises(ValueError, match="horizon must be an integer >= 1"):
+        NeuproShield(make(), horizon=0)
+    with pytest.raises(ValueError, match="penalty must be a non-negative"):
+        NeuproShield(make(), penalty=-1.0)
+    with pytest.raises(ValueError, match="threshold must be in"):
+        NeuproShield(make(), threshold=1.5)
