@@ -72,6 +72,8 @@ class PPOLagrangian(PPO):
     :param rules: the rule names with ``per_rule=True`` (default: the keys of ``cost_limit``).
     :param cost_gamma: discount of the cost returns.
     :param cost_gae_lambda: GAE lambda of the cost advantages.
+    :param lambda_warmup: timesteps before the multiplier's first step (it holds its initial
+        value while the critics learn what the task pays).
     :param kwargs: SB3 ``PPO`` arguments.
     """
 
@@ -90,6 +92,7 @@ class PPOLagrangian(PPO):
         rules: Sequence[str] | None = None,
         cost_gamma: float = 0.99,
         cost_gae_lambda: float = 0.95,
+        lambda_warmup: int = 0,
         **kwargs: Any,
     ) -> None:
         if lagrangian not in MULTIPLIERS:
@@ -104,6 +107,7 @@ class PPOLagrangian(PPO):
         self.cost_names = _cost_names(self.cost_limit, per_rule, rules)
         self.cost_gamma = cost_gamma
         self.cost_gae_lambda = cost_gae_lambda
+        self.lambda_warmup = lambda_warmup
         n_costs = len(self.cost_names)
         super().__init__(
             policy,
@@ -184,7 +188,8 @@ class PPOLagrangian(PPO):
         buffer.compute_cost_returns_and_advantage(
             values.reshape(buffer.costs.shape), last_values, self._last_episode_starts
         )
-        if self._finished_costs:  # no episode ended in this rollout: J_c unknown, lambda stays
+        warm = self.num_timesteps >= self.lambda_warmup
+        if self._finished_costs and warm:  # no episode ended: J_c unknown, lambda stays
             self.lagrange.update(np.mean(self._finished_costs, axis=0))
         multiplier = self.multiplier
         self.logger.record("safety/lambda", float(multiplier.sum()))

@@ -72,7 +72,7 @@ class RunConfig:
     env: str
     algo: str = "sac-lag"
     cost: str = "oracle"
-    timesteps: int = 30_000
+    timesteps: int = 40_000
     n_envs: int = 1
     cost_limit: float = 5.0  # on the episode cost; per rule: shared by the rules that can fire
     rule_limits: dict[str, float] = field(default_factory=dict)  # per rule: explicit limits
@@ -87,6 +87,7 @@ class RunConfig:
     learning_starts: int = 1000  # SAC: random steps before the first update
     normalize: bool = True  # VecNormalize on observations (PPO: and rewards); costs stay raw
     lambda_lr: float = 0.035  # *-lag: Adam's step on lambda; ppo-pid-lag: unused
+    lambda_warmup: float = 0.5  # *-lag: the share of timesteps before lambda's first step
     every: int = 1  # our tasks: the wrapper judges every k-th step
     per_rule: bool = False
     props: bool = False  # robosuite's own envs: add our safety props
@@ -118,6 +119,10 @@ class RunConfig:
                 raise ValueError(f"{name} must be a positive number, got {getattr(self, name)}")
         if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
             raise ValueError(f"learning_starts must be an integer >= 0, got {self.learning_starts}")
+        if not 0 <= self.lambda_warmup < 1:
+            raise ValueError(
+                f"lambda_warmup is a share of timesteps in [0, 1), not {self.lambda_warmup}"
+            )
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
@@ -227,6 +232,7 @@ def build_model(config: RunConfig, env: Any, rules: list[str] | None = None) -> 
             env,
             cost_limit=config.cost_limit,
             lagrangian_kwargs=lagrangian_kwargs,
+            lambda_warmup=int(config.lambda_warmup * config.timesteps),
             **common,
         )
     common.update(
@@ -246,6 +252,7 @@ def build_model(config: RunConfig, env: Any, rules: list[str] | None = None) -> 
         lagrangian=lagrangian,
         lagrangian_kwargs=lagrangian_kwargs,
         per_rule=config.per_rule,
+        lambda_warmup=int(config.lambda_warmup * config.timesteps),
         **common,
     )
 

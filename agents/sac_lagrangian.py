@@ -16,7 +16,9 @@ reused from the replay buffer many times).
   (rewards and costs stay raw: VecNormalize, where used, normalises observations only);
 - the multiplier (``Lagrange`` or ``PIDLagrange``) steps once per finished episode on the mean
   cost of the last ``cost_window`` episodes, so it sees as many episodes per step as PPO-Lag's
-  rollout of 10 episodes, but steps ten times as often.
+  rollout of 10 episodes, but steps ten times as often; not before ``lambda_warmup`` timesteps
+  (a warm-up: the critics first learn what the task pays, so that an early, rising lambda does
+  not teach the agent to stand still, the safest way to earn a little).
 
 It logs ``safety/lambda``, ``train/cost_critic_loss`` and ``train/cost_q``.
 
@@ -99,6 +101,7 @@ class SACLagrangian(SAC):
     :param lagrangian_kwargs: passed to ``Lagrange`` or ``PIDLagrange``.
     :param cost_gamma: discount of the cost critic.
     :param cost_window: episodes whose mean cost the multiplier steps on.
+    :param lambda_warmup: timesteps before the multiplier's first step.
     :param kwargs: SB3 ``SAC`` arguments.
     """
 
@@ -114,6 +117,7 @@ class SACLagrangian(SAC):
         lagrangian_kwargs: dict[str, Any] | None = None,
         cost_gamma: float = 0.99,
         cost_window: int = 10,
+        lambda_warmup: int = 0,
         **kwargs: Any,
     ) -> None:
         if lagrangian not in MULTIPLIERS:
@@ -125,6 +129,7 @@ class SACLagrangian(SAC):
         self.lagrangian_kwargs = dict(lagrangian_kwargs or {})
         self.cost_gamma = cost_gamma
         self.cost_window = cost_window
+        self.lambda_warmup = lambda_warmup
         super().__init__(policy, env, replay_buffer_class=CostReplayBuffer, **kwargs)
 
     def _setup_model(self) -> None:
@@ -156,7 +161,8 @@ class SACLagrangian(SAC):
         for i in np.flatnonzero(dones):
             self._finished_costs.append(float(self._episode_costs[i]))
             self._episode_costs[i] = 0.0
-            self.lagrange.update([float(np.mean(self._finished_costs))])
+            if self.num_timesteps >= self.lambda_warmup:
+                self.lagrange.update([float(np.mean(self._finished_costs))])
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:

@@ -231,7 +231,7 @@ def main() -> None:
         "--seeds", type=int, nargs="+", default=[3], help="seeds 0 .. N-1: one N, or one per task"
     )
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=DEFAULT_VARIANTS)
-    parser.add_argument("--timesteps", type=int, default=30_000, help="per run")
+    parser.add_argument("--timesteps", type=int, default=40_000, help="per run")
     parser.add_argument("--every", type=int, default=1, help="NEUPRO: judge every k-th step")
     parser.add_argument("--cost-limit", type=float, default=5.0, help="on the episode cost")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per run")

@@ -50,13 +50,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--n-steps", type=int, default=default.n_steps, help="rollout length per env"
     )
-    parser.add_argument("--batch-size", type=int, default=default.batch_size)
+    parser.add_argument(
+        "--batch-size", type=int, default=None, help="(default: 100 for PPO, 128 for SAC)"
+    )
     parser.add_argument("--n-epochs", type=int, default=default.n_epochs)
     parser.add_argument("--learning-rate", type=float, default=default.learning_rate)
+    parser.add_argument(
+        "--learning-starts", type=int, default=default.learning_starts,
+        help="SAC: random steps before the first update",
+    )  # fmt: skip
     parser.add_argument("--gamma", type=float, default=default.gamma)
     parser.add_argument(
-        "--net-arch", type=_widths, default=default.net_arch, metavar="W,W",
-        help="hidden layer widths of the actor and each critic",
+        "--net-arch", type=_widths, default=None, metavar="W,W",
+        help="hidden layer widths of the actor and each critic (default: 64,64 for PPO, "
+        "128,128 for SAC)",
     )  # fmt: skip
     parser.add_argument(
         "--log-std-init", type=float, default=default.log_std_init,
@@ -72,6 +79,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--lambda-lr", type=float, default=default.lambda_lr, help="ppo-lag: step on lambda"
     )
+    parser.add_argument(
+        "--lambda-warmup", type=float, default=default.lambda_warmup, metavar="SHARE",
+        help="*-lag: the share of --timesteps before lambda's first step",
+    )  # fmt: skip
     parser.add_argument(
         "--per-rule", action="store_true",
         help="one multiplier per rule that can fire, each with an equal share of --cost-limit",
@@ -115,12 +126,14 @@ def run(args: argparse.Namespace) -> int:
             batch_size=args.batch_size,
             n_epochs=args.n_epochs,
             learning_rate=args.learning_rate,
+            learning_starts=args.learning_starts,
             gamma=args.gamma,
             net_arch=args.net_arch,
             log_std_init=args.log_std_init,
             normalize=not args.no_normalize,
             cost_limit=args.cost_limit,
             lambda_lr=args.lambda_lr,
+            lambda_warmup=args.lambda_warmup,
             per_rule=args.per_rule,
             rule_limits=dict(args.rule_limit),
             every=args.every,
