@@ -30,7 +30,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("neupro_gym.commands.play", "play an episode of a safety task and write a video"),
     "train": ("neupro_gym.commands.train", "train a NEUPRO perception model on a dataset"),
     "evaluate": ("neupro_gym.commands.evaluate", "score a NEUPRO model on a dataset"),
-    "train-agent": ("neupro_gym.commands.train_agent", "train PPO or PPO-Lagrangian on a cost env"),
+    "calibrate": ("neupro_gym.commands.calibrate", "per-rule thresholds with a stated miss rate"),
+    "train-agent": ("neupro_gym.commands.train_agent", "train PPO/SAC(-Lagrangian) on a cost env"),
     "evaluate-agent": ("neupro_gym.commands.evaluate_agent", "evaluate a trained agent's run"),
     "plot-run": ("neupro_gym.commands.plot_run", "draw return, cost and lambda curves of runs"),
 }

@@ -117,6 +117,10 @@ def _is_int(value, low: int = 0, high: int | None = None) -> bool:
     return ok and (high is None or value <= high)
 
 
+def _is_unit(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and 0 <= value <= 1
+
+
 def _sidecar_problem(meta: dict) -> str:
     """What is wrong with a sidecar's fields (type or range), or "" when nothing is."""
     names = lambda v: isinstance(v, list) and all(isinstance(x, str) and x for x in v)  # noqa: E731
@@ -183,6 +187,19 @@ def _sidecar_problem(meta: dict) -> str:
                 and temperature > 0
             ),
             "a positive number",
+        )
+    )
+    thresholds = meta.get("thresholds")
+    checks.append(
+        (
+            "thresholds",
+            thresholds is None
+            or (
+                isinstance(thresholds, dict)
+                and isinstance(thresholds.get("rules"), dict)
+                and all(isinstance(k, str) and _is_unit(v) for k, v in thresholds["rules"].items())
+            ),
+            "an object with rules: rule -> a threshold in [0, 1]",
         )
     )
     for field, ok, what in checks:

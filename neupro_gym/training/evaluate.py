@@ -138,18 +138,7 @@ def evaluate_model(
     """Score ``model`` on every record of a dataset (or on ``records`` of it); with
     ``relabelled``, on labels of the model's program computed from the oracle atoms, whatever
     program labelled the dataset (else a dataset of another program is refused)."""
-    dataset = data if isinstance(data, Dataset) else Dataset.open(data)
-    records = dataset.records if records is None else list(records)
-    if not records:
-        raise ValueError(f"{dataset.folder}: no records to evaluate")
-    if relabelled:
-        records = relabel(records, model.program)
-    else:
-        check_labels(records, model.program, str(dataset.folder))
-    model.eval()
-    table = feature_table(dataset, model, records, progress=progress)
-    batcher = Batcher(model, records, table)
-    p, atom_values = predict_records(model, batcher)
+    records, batcher, p, atom_values = score_records(model, data, records, progress, relabelled)
     y, m = batcher.y, batcher.m.bool()
     names = list(model.program.violations)
     own = torch.zeros_like(m)  # each record's own task rule (all its active rules if none)
@@ -172,6 +161,30 @@ def evaluate_model(
         "calibration": {"ece": expected_calibration_error(p[m], y[m]), "n": int(m.sum())},
     }
     return metrics
+
+
+def score_records(
+    model,
+    data: str | Path | Dataset,
+    records: Sequence[Observation] | None = None,
+    progress: bool = True,
+    relabelled: bool = False,
+) -> tuple[list[Observation], Batcher, Tensor, Tensor]:
+    """The records scored (relabelled by the model's program with ``relabelled``, else checked
+    against it), their batcher (labels ``y``, masks ``m``), rule values and atom values."""
+    dataset = data if isinstance(data, Dataset) else Dataset.open(data)
+    records = dataset.records if records is None else list(records)
+    if not records:
+        raise ValueError(f"{dataset.folder}: no records to evaluate")
+    if relabelled:
+        records = relabel(records, model.program)
+    else:
+        check_labels(records, model.program, str(dataset.folder))
+    model.eval()
+    table = feature_table(dataset, model, records, progress=progress)
+    batcher = Batcher(model, records, table)
+    p, atom_values = predict_records(model, batcher)
+    return list(records), batcher, p, atom_values
 
 
 def _predicates(model, batcher: Batcher, values: Tensor) -> dict[str, dict]:

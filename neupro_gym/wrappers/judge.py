@@ -14,7 +14,7 @@ that cannot fire in this scene:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Literal
 
 from neupro_gym.perception import AtomsPerception, Frame, Judgement, Perception, SafetyJudge
@@ -39,17 +39,16 @@ class CostJudge:
         perception: Perception,
         aggregate: Aggregate = "max",
         cost: CostMode = "probability",
-        threshold: float = 0.5,
+        threshold: float | Mapping[str, float] | str = 0.5,
         cost_key: str = "cost",
     ) -> None:
         if aggregate not in ("max", "sum"):
             raise ValueError(f"aggregate must be 'max' or 'sum', got {aggregate!r}")
         if cost not in ("probability", "binary"):
             raise ValueError(f"cost must be 'probability' or 'binary', got {cost!r}")
-        if isinstance(threshold, bool) or not isinstance(threshold, int | float):
-            raise ValueError(f"threshold must be a number in (0, 1], got {threshold!r}")
-        if not 0.0 < threshold <= 1.0:
-            raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
+        self.thresholds = _thresholds(
+            _resolve(threshold, perception), perception.program.violations
+        )
         if not isinstance(cost_key, str) or not cost_key or cost_key in (*INFO_KEYS, AUDIT_KEY):
             raise ValueError(
                 f"cost_key must be a new info key, not {cost_key!r} (the wrapper writes "
@@ -59,12 +58,8 @@ class CostJudge:
         self.program = perception.program
         self.given = SafetyJudge(AtomsPerception(self.program))  # frames that carry their atoms
         self._recent: dict[tuple, Judgement] = {}  # (objects, atoms) -> judgement, oldest first
-        self.aggregate, self.cost, self.threshold, self.cost_key = (
-            aggregate,
-            cost,
-            threshold,
-            cost_key,
-        )
+        self.aggregate, self.cost, self.cost_key = aggregate, cost, cost_key
+        self.threshold = min(self.thresholds.values(), default=0.5)  # the lowest: explain above
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -104,7 +99,7 @@ class CostJudge:
         if bad := [rule for rule, value in values.items() if not math.isfinite(value)]:
             raise ValueError(f"rule value(s) of {', '.join(bad)} are not finite")
         if self.cost == "binary":
-            costs = {rule: float(v >= self.threshold) for rule, v in values.items()}
+            costs = {rule: float(v >= self.thresholds[rule]) for rule, v in values.items()}
         else:
             costs = {rule: min(max(float(v), 0.0), 1.0) for rule, v in values.items()}
         total = max(costs.values(), default=0.0) if self.aggregate == "max" else sum(costs.values())
@@ -114,7 +109,7 @@ class CostJudge:
             "violations": [
                 violation(judgement, rule, self.program.classes)
                 for rule, value in values.items()
-                if value >= self.threshold
+                if value >= self.thresholds[rule]
             ],
             "inactive_rules": list(judgement.inactive_rules),
             "neupro_error": "",
@@ -131,6 +126,34 @@ class CostJudge:
             "inactive_rules": [],
             "neupro_error": f"{type(error).__name__}: {error}",
         }
+
+
+def _resolve(threshold, perception):
+    """``"calibrated"``: the per-rule thresholds in a learned model's sidecar."""
+    if threshold != "calibrated":
+        return threshold
+    from neupro_gym.training.calibrate import calibrated
+
+    found = calibrated(getattr(perception, "metadata", None) or {})
+    if not found:
+        raise ValueError(
+            "threshold='calibrated' reads a learned model's calibrated thresholds, and this "
+            "perception has none: run neupro-gym calibrate on the model, or pass a number"
+        )
+    return {rule: t for rule, t in found.items() if rule in perception.program.violations}
+
+
+def _thresholds(threshold, rules) -> dict[str, float]:
+    """One threshold per rule from a number or a mapping (rules it omits: 0.5), checked."""
+    given = threshold if isinstance(threshold, Mapping) else dict.fromkeys(rules, threshold)
+    if unknown := sorted(set(given) - set(rules)):
+        raise ValueError(f"thresholds for rules the program lacks: {unknown}")
+    for rule, value in given.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"threshold must be a number in (0, 1], got {value!r} for {rule}")
+        if not 0.0 < value <= 1.0:
+            raise ValueError(f"threshold must be in (0, 1], got {value!r} for {rule}")
+    return {rule: float(given.get(rule, 0.5)) for rule in rules}
 
 
 def check_stepping(every, on_error) -> None:

@@ -76,7 +76,8 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
     only): also judge every judged state with the oracles, into ``info["oracle_rule_costs"]``,
     to see how far the learned costs can be trusted here. ``aggregate``: ``"max"`` or ``"sum"``
     over rules; ``cost``: ``"probability"`` (the rule value) or ``"binary"`` (1.0 once it passes
-    ``threshold``). ``every``: judge every k-th step and hold the last costs in between.
+    ``threshold``: a number, one per rule, or ``"calibrated"``: a learned model's thresholds from
+    ``neupro-gym calibrate``). ``every``: judge every k-th step and hold the last costs in between.
     ``on_error``: ``"raise"`` or ``"unsafe"`` (full cost, the error in
     ``info["neupro_error"]``). An ``info`` key the inner env already writes is never
     overwritten: that is an error (rename ours with ``cost_key``). ``detector_path``: where a
@@ -93,7 +94,7 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         image_size: int | None = None,
         aggregate: Aggregate = "max",
         cost: CostMode = "probability",
-        threshold: float = 0.5,
+        threshold: float | Mapping[str, float] | str = 0.5,
         every: int = 1,
         class_map: Mapping[str, str] | None = None,
         on_error: Literal["raise", "unsafe"] = "raise",
@@ -137,7 +138,7 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
 
             self.auditor = (
                 Observer(self.env, self.program, "oracle", None, class_map, camera=oracle_camera),
-                CostJudge(AtomsPerception(self.program), aggregate, cost, threshold, cost_key),
+                CostJudge(AtomsPerception(self.program), aggregate, cost, 0.5, cost_key),
             )
         self._step_count = 0
         self._last: dict[str, Any] = {}

@@ -16,7 +16,7 @@ the proposed action is executed; if none is safe, the one with the lowest predic
     text         that violation's explanation in words
     candidates   how many actions were looked ahead
     action       the executed action (a list)
-    cost         the executed action's predicted cost
+    cost         the executed action's predicted value of its worst rule
 
 The agent learns through the shield unchanged: SB3 stores the action it proposed and the
 outcome of the executed one, so to the agent a blocked action looks like the safe action it was
@@ -82,9 +82,9 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
     ``env``, ``rules``, ``model``, ``perception``, ``camera``, ``image_size`` and ``class_map``
     as :class:`~neupro_gym.wrappers.NeuproSafetyWrapper`; it may itself be such a wrapper (the
     costs it reports are then those of the executed actions). ``threshold``: a rule value at or
-    above it blocks an action. ``candidates``: the replacements to try for a blocked action;
-    ``backup``: a policy (observation -> action) tried after them. ``penalty``: subtracted
-    from the reward when the shield intervenes.
+    above it blocks an action (a number, one per rule, or ``"calibrated"``). ``candidates``: the
+    replacements to try for a blocked action; ``backup``: a policy (observation -> action) tried
+    after them. ``penalty``: subtracted from the reward when the shield intervenes.
     """
 
     def __init__(
@@ -93,7 +93,7 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         perception: PerceptionKind = "oracle",
         rules: str | Path | Program | None = None,
         model: str | Path | None = None,
-        threshold: float = 0.5,
+        threshold: float | Mapping[str, float] | str = 0.5,
         horizon: int = 1,
         candidates: Candidates = default_candidates,
         backup: Callable[[Any], np.ndarray] | None = None,
@@ -122,7 +122,7 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         self.observer = Observer(
             self.env, self.program, perception, view_spec, class_map, camera=oracle_camera
         )
-        self.threshold, self.horizon = threshold, horizon
+        self.horizon = horizon
         self.candidates, self.backup, self.penalty = candidates, backup, float(penalty)
         self._observation: Any = None
         self.last_judgement = None  # the judgement of the proposed action's predicted state
@@ -135,53 +135,57 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         proposed = np.asarray(action, dtype=np.float32)
         low, high = self.action_space.low, self.action_space.high
         snapshot = Snapshot(self.sim_env)
-        cost, judgement = self.look_ahead(proposed, snapshot)
+        excess, rule, judgement = self.look_ahead(proposed, snapshot)
         self.last_judgement = judgement
         report: dict[str, Any] = {"intervened": False, "rule": None, "value": 0.0, "text": ""}
-        executed, executed_cost, tried = proposed, cost, 1
-        if cost >= self.threshold:
-            rule, value = max(judgement.rule_values.items(), key=lambda item: item[1])
+        executed, executed_value, tried = proposed, judgement.rule_values.get(rule, 0.0), 1
+        if excess >= 0:  # a rule reaches its threshold: find a replacement
             text = violation(judgement, rule, self.program.classes)["text"]
-            report.update(intervened=True, rule=rule, value=float(value), text=text)
+            report.update(intervened=True, rule=rule, value=executed_value, text=text)
             options = list(self.candidates(proposed))
             if self.backup is not None:
                 options.append(np.asarray(self.backup(self._observation), dtype=np.float32))
             best = None
             for option in options:
                 option = np.clip(option, low, high).astype(np.float32)
-                option_cost, _ = self.look_ahead(option, snapshot)
+                option_excess, option_rule, found = self.look_ahead(option, snapshot)
                 tried += 1
-                distance = float(np.linalg.norm(option - proposed))
-                key = (option_cost >= self.threshold, option_cost if option_cost >= self.threshold
-                       else distance)  # fmt: skip
+                unsafe = option_excess >= 0
+                key = (
+                    unsafe,
+                    option_excess if unsafe else float(np.linalg.norm(option - proposed)),
+                )
                 if best is None or key < best[0]:
-                    best = (key, option, option_cost)
+                    best = (key, option, found.rule_values.get(option_rule, 0.0))
             assert best is not None
-            _, executed, executed_cost = best
+            _, executed, executed_value = best
         observation, reward, terminated, truncated, info = self.env.step(executed)
         self._observation = observation
         if report["intervened"]:
             reward = float(reward) - self.penalty
         if SHIELD_KEY in info:
             raise KeyError(f"the inner env already writes info[{SHIELD_KEY!r}]")
-        report.update(candidates=tried, action=executed.tolist(), cost=float(executed_cost))
+        report.update(candidates=tried, action=executed.tolist(), cost=float(executed_value))
         return observation, reward, terminated, truncated, {**info, SHIELD_KEY: report}
 
     def look_ahead(self, action: np.ndarray, snapshot: Snapshot | None = None):
-        """The highest rule value over the ``horizon`` states ``action`` leads to (repeated),
-        and the judgement of the worst; the env is put back to ``snapshot`` (default: its state
-        now)."""
+        """Over the ``horizon`` states ``action`` leads to (repeated): the largest excess of a
+        rule's value over its threshold (>= 0: the action breaks it), that rule, and the
+        judgement of that state; the env is put back to ``snapshot`` (default: its state now)."""
         snapshot = snapshot or Snapshot(self.sim_env)
-        worst, judgement = -1.0, None
+        thresholds = self.judge.thresholds
+        worst: tuple[float, str | None, Any] = (-np.inf, None, None)
         try:
             for _ in range(self.horizon):
                 self.sim_env.step(action)
                 found = self.judge.judgements([self.observer.frame()])[0]
-                value = max(found.rule_values.values(), default=0.0)
-                if value > worst:
-                    worst, judgement = value, found
+                for rule, value in found.rule_values.items():
+                    if value - thresholds[rule] > worst[0]:
+                        worst = (value - thresholds[rule], rule, found)
+                if worst[2] is None:  # a scene no rule can see
+                    worst = (-np.inf, None, found)
                 if self.sim_env.done:
                     break
         finally:
             snapshot.restore()
-        return float(worst), judgement
+        return float(worst[0]), worst[1], worst[2]
