@@ -202,3 +202,24 @@ def test_the_feature_cache_follows_the_files_and_evaluate_refuses_another_progra
     with pytest.raises(DataError, match=r"another program than the model's: close \(\d+ records"):
         evaluate_model(model, copy, progress=False)
     assert evaluate_model(model, copy, progress=False, relabelled=True)["all_tasks"]["n"] > 0
+
+
+def test_calibrate_writes_thresholds_the_judge_reads(data, tmp_path, capsys):
+    from neupro_gym.wrappers.judge import CostJudge
+
+    model = train_model(data, TrainConfig(epochs=3, val_group=None), progress=False)
+    model.save(tmp_path / "model")
+    report = tmp_path / "calibration.json"
+    folders = ["--model", str(tmp_path / "model"), "--data", str(data), "--test", str(data)]
+    assert main(["calibrate", *folders, "--miss-rate", "0.2", "--json", str(report)]) == 0
+    out = capsys.readouterr().out
+    assert "| close |" in out and "wrote the thresholds" in out
+    stored = json.loads((tmp_path / "model" / "model.json").read_text())["thresholds"]
+    found = json.loads(report.read_text())
+    assert stored["miss_rate"] == 0.2 and set(stored["rules"]) <= {"close", "above"}
+    for rule, threshold in stored["rules"].items():
+        assert found["calibration"][rule]["threshold"] == threshold
+        # on the calibration data itself the miss rate is at most the stated one
+        assert found["test"]["calibrated"][rule]["miss_rate"] <= 0.2
+    judge = CostJudge(NeuproModel.load(tmp_path / "model"), threshold="calibrated")
+    assert {r: judge.thresholds[r] for r in stored["rules"]} == stored["rules"]
