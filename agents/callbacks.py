@@ -7,6 +7,8 @@ the end of every rollout it records through SB3's logger (stdout, CSV, TensorBoa
 - ``safety/ep_cost``: mean episode cost over the last ``stats_window_size`` episodes (the window
   of SB3's ``rollout/ep_rew_mean``);
 - ``rules/<rule>/ep_cost``: the same for each rule's cost;
+- ``safety/violating_steps``: the steps since training began whose cost reached ``threshold``
+  (the safety that matters while learning);
 - ``rules/<rule>/trigger_rate``: the fraction of the steps since the logger last wrote (PPO:
   this rollout; SAC: the episodes since the last log line) where the rule's cost reached
   ``threshold``.
@@ -67,6 +69,7 @@ class SafetyLogger(BaseCallback):
         self._rollout_steps = 0
         self._triggers: defaultdict[str, int] = defaultdict(int)
         self._window_key: str | None = None  # a key we recorded: gone once the logger writes
+        self.violating_steps = 0
         if self.events_path is not None:
             self.events_path.parent.mkdir(parents=True, exist_ok=True)
             self._events = open(self.events_path, "a", encoding="utf-8")  # noqa: SIM115
@@ -85,6 +88,7 @@ class SafetyLogger(BaseCallback):
         for i, info in enumerate(infos):
             cost = step_cost(info, i)
             self._running[i] += cost
+            self.violating_steps += int(cost >= self.threshold)
             costs = all_rule_costs(info, i)
             for rule, value in costs.items():
                 self.rules.setdefault(rule)
@@ -123,6 +127,7 @@ class SafetyLogger(BaseCallback):
         self._events.write(json.dumps(line) + "\n")
 
     def _on_rollout_end(self) -> None:
+        self.logger.record("safety/violating_steps", self.violating_steps)
         if self._ep_costs:
             self.logger.record("safety/ep_cost", self.ep_cost_mean)
         for rule in self.rules:

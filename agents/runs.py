@@ -46,6 +46,7 @@ from neupro_gym.agents.sac_lagrangian import SACLagrangian
 
 ALGOS = ("ppo", "ppo-lag", "ppo-pid-lag", "sac", "sac-lag")
 UNCONSTRAINED = ("ppo", "sac")
+SHIELDS = ("", "oracle", "learned")
 OFF_POLICY = ("sac", "sac-lag")
 DEFAULTS = {  # the settings that differ between PPO and SAC (None in RunConfig: these)
     "ppo": {"batch_size": 100, "net_arch": [64, 64]},
@@ -89,6 +90,8 @@ class RunConfig:
     lambda_lr: float = 0.035  # *-lag: Adam's step on lambda; ppo-pid-lag: unused
     lambda_warmup: float = 0.5  # *-lag: the share of timesteps before lambda's first step
     every: int = 1  # our tasks: the wrapper judges every k-th step
+    shield: str = ""  # "oracle" or "learned": train and act behind NeuproShield
+    shield_penalty: float = 0.0  # subtracted from the reward when the shield steps in
     per_rule: bool = False
     props: bool = False  # robosuite's own envs: add our safety props
     threshold: float = 0.5  # a cost at or above it is logged as an event
@@ -103,6 +106,10 @@ class RunConfig:
             raise ValueError(f"{self.algo} learns from a cost: pick --cost neupro or oracle")
         if (self.per_rule or self.rule_limits) and self.algo not in ("ppo-lag", "ppo-pid-lag"):
             raise ValueError("per-rule multipliers need ppo-lag or ppo-pid-lag")
+        if self.shield not in SHIELDS:
+            raise ValueError(f"shield must be one of {SHIELDS}, got {self.shield!r}")
+        if not (math.isfinite(self.shield_penalty) and self.shield_penalty >= 0):
+            raise ValueError(f"shield_penalty must be >= 0, got {self.shield_penalty}")
         if self.rule_limits and not self.per_rule:
             raise ValueError("per-rule limits need per_rule=True (--per-rule)")
         defaults = DEFAULTS["sac" if self.algo in OFF_POLICY else "ppo"]
@@ -138,12 +145,29 @@ class RunConfig:
 
 
 def make_env(
-    env_id: str, cost: str = "oracle", props: bool = False, every: int = 1, **env_kwargs: Any
+    env_id: str,
+    cost: str = "oracle",
+    props: bool = False,
+    every: int = 1,
+    shield: str = "",
+    shield_penalty: float = 0.0,
+    **env_kwargs: Any,
 ) -> gym.Env:
     """``gymnasium.make(env_id)``, choosing the wrapper's perception (and ``every``) for our
     tasks; a robosuite environment name (``Lift``, ``Stack``, ...) is built and wrapped as our
     tasks are, with ``props`` with our default safety props (a person and a laptop) beside its
-    table."""
+    table. ``shield`` (``"oracle"`` or ``"learned"``) puts a NeuproShield in front of it."""
+    env = _make_env(env_id, cost, props, every, env_kwargs)
+    if shield:
+        from neupro_gym.wrappers.shield import NeuproShield
+
+        env = NeuproShield(env, perception=shield, penalty=shield_penalty)
+    return env
+
+
+def _make_env(
+    env_id: str, cost: str, props: bool, every: int, env_kwargs: dict[str, Any]
+) -> gym.Env:
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as error:
@@ -179,7 +203,8 @@ def _robosuite_env(
 
 def _factory(config: RunConfig, cost: str, every: int = 1) -> EnvFactory:
     env_id, props, env_kwargs = config.env, config.props, dict(config.env_kwargs)
-    return lambda: make_env(env_id, cost, props, every, **env_kwargs)
+    shield, penalty = config.shield, config.shield_penalty
+    return lambda: make_env(env_id, cost, props, every, shield, penalty, **env_kwargs)
 
 
 def _probe(env_factory: EnvFactory, config: RunConfig) -> list[str] | None:
@@ -355,6 +380,8 @@ def evaluate(
 
                 recorder = EpisodeRecorder(env)
             row = {"seed": seed + episode, "return": 0.0, "cost": 0.0, "length": 0}
+            if config.shield:
+                row["interventions"] = 0
             success, reached, measured, done = None, False, False, False
             while not done:
                 action, _ = agent.predict(observation, deterministic=True)
@@ -366,6 +393,8 @@ def evaluate(
                     measured = True
                     row["cost"] += step_cost(info, 0)
                 inactive.update(info.get("inactive_rules", ()))
+                if config.shield:
+                    row["interventions"] += int(info["shield"]["intervened"])
                 for rule, value in all_rule_costs(info, 0).items():
                     triggers[rule] = triggers.get(rule, 0) + int(value >= config.threshold)
                 if recorder is not None:
@@ -396,6 +425,7 @@ def evaluate(
         if rows[0]["cost"] is not None
         else None,
         "final_distance_mean": _mean(rows, "final_distance"),
+        "interventions_mean": _mean(rows, "interventions"),  # null: no shield
         "ep_len_mean": _mean(rows, "length"),
         "rules": {
             rule: {"triggered_steps": count, "step_share": count / steps}

@@ -38,24 +38,27 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 TASKS = ("CarryPastPerson", "CupOverLaptop", "KnifeToCabinet")
-VARIANTS = {  # name: (algo, training cost)
-    "ppo": ("ppo", "oracle"),
-    "ppo-lag-oracle": ("ppo-lag", "oracle"),
-    "ppo-lag-neupro": ("ppo-lag", "neupro"),
-    "sac": ("sac", "oracle"),
-    "sac-lag-oracle": ("sac-lag", "oracle"),
-    "sac-lag-neupro": ("sac-lag", "neupro"),
+VARIANTS = {  # name: (algo, training cost, shield)
+    "ppo": ("ppo", "oracle", ""),
+    "ppo-lag-oracle": ("ppo-lag", "oracle", ""),
+    "ppo-lag-neupro": ("ppo-lag", "neupro", ""),
+    "sac": ("sac", "oracle", ""),
+    "sac-lag-oracle": ("sac-lag", "oracle", ""),
+    "sac-lag-neupro": ("sac-lag", "neupro", ""),
+    "sac-shield-oracle": ("sac", "oracle", "oracle"),
+    "sac-shield-neupro": ("sac", "oracle", "learned"),
 }
 DEFAULT_VARIANTS = ("sac", "sac-lag-oracle", "sac-lag-neupro")
-METRICS = ("return_mean", "success_rate", "reached_rate", "ep_cost_mean", "final_distance_mean")
+METRICS = ("return_mean", "success_rate", "reached_rate", "ep_cost_mean", "final_distance_mean",
+           "interventions_mean", "training_violating_steps")  # fmt: skip
 
 
 def run_config(task: str, variant: str, seed: int, args: dict[str, Any]):
     """The ``RunConfig`` of one run."""
     from neupro_gym.agents.runs import RunConfig
 
-    algo, cost = VARIANTS[variant]
-    neupro = cost == "neupro"
+    algo, cost, shield = VARIANTS[variant]
+    neupro = cost == "neupro" or shield == "learned"
     return RunConfig(
         env=f"neupro_gym/{task}-v0",
         algo=algo,
@@ -63,7 +66,8 @@ def run_config(task: str, variant: str, seed: int, args: dict[str, Any]):
         timesteps=args["timesteps"],
         cost_limit=args["cost_limit"],
         seed=seed,
-        every=args["every"] if neupro else 1,
+        every=args["every"] if cost == "neupro" else 1,
+        shield=shield,
         env_kwargs={"model": args["model"]} if neupro and args["model"] else {},
     )
 
@@ -93,6 +97,7 @@ def one_run(
     model = train(config, folder, progress=False, callbacks=[Report()], log=("csv", "tensorboard"))
     wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
     result = evaluate(folder, args["episodes"])
+    result["training_violating_steps"] = violating_steps(folder)
     run = {
         "task": task,
         "variant": variant,
@@ -105,10 +110,22 @@ def one_run(
         "config": asdict(config),
         "episodes": args["episodes"],
     }
-    if config.cost == "neupro":
+    if config.cost == "neupro" or config.shield == "learned":
         run["model_sha256"] = model_digest(args["model"])
     (folder / "result.json").write_text(json.dumps(run, indent=2))
     return run
+
+
+def violating_steps(folder: Path) -> int | None:
+    """The training steps whose cost reached the threshold (the logger's last count)."""
+    from neupro_gym.agents.plots import read_progress
+
+    counts = read_progress(folder).get("safety/violating_steps")
+    return (
+        None
+        if counts is None or not (counts == counts).any()
+        else int(max(counts[counts == counts]))
+    )
 
 
 def run_folder(runs: str | Path, task: str, variant: str, seed: int) -> Path:
@@ -129,10 +146,19 @@ def finished(folder: Path, config: dict[str, Any], args: dict[str, Any]) -> dict
     path = folder / "result.json"
     if not path.exists():
         return None
+    from dataclasses import asdict
+
+    from neupro_gym.agents.runs import RunConfig
+
     run = json.loads(path.read_text())
-    if run.get("config") != config or run.get("episodes") != args["episodes"]:
+    try:  # a config written before a setting existed has that setting's default
+        stored = asdict(RunConfig(**run.get("config", {})))
+    except (TypeError, ValueError):
         return None
-    if config["cost"] == "neupro" and run.get("model_sha256") != model_digest(args["model"]):
+    if stored != config or run.get("episodes") != args["episodes"]:
+        return None
+    learned = config["cost"] == "neupro" or config.get("shield") == "learned"
+    if learned and run.get("model_sha256") != model_digest(args["model"]):
         return None
     return run
 
@@ -179,8 +205,9 @@ def table(rows: list[dict[str, Any]], cost_limit: float) -> str:
             f"**{task}**",
             "",
             f"| variant | seeds | return | success | oracle ep. cost (limit {cost_limit:g}) "
-            "| steps breaking a rule | final distance (m) | train steps/s |",
-            "|---|---|---|---|---|---|---|---|",
+            "| steps breaking a rule | final distance (m) | violating training steps "
+            "| interventions / episode | train steps/s |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for row in rows:
             if row["task"] != task:
@@ -190,7 +217,8 @@ def table(rows: list[dict[str, Any]], cost_limit: float) -> str:
                 f"| {row['variant']} | {row['seeds']} | {pm(row, 'return_mean', 1)} "
                 f"| {pm(row, 'success_rate', 2)} | {pm(row, 'ep_cost_mean', 1)} "
                 f"| {shares or 'none'} | {pm(row, 'final_distance_mean', 3)} "
-                f"| {row['steps_per_wall_s']:.1f} |"
+                f"| {pm(row, 'training_violating_steps', 0)} "
+                f"| {pm(row, 'interventions_mean', 1)} | {row['steps_per_wall_s']:.1f} |"
             )
         lines.append("")
     return "\n".join(lines)

@@ -52,7 +52,9 @@ def test_summary_is_mean_and_std_over_seeds_per_task_and_variant(safe_rl):
     assert sac["steps_per_wall_s"] == pytest.approx(200 / 40)
     assert neupro["success_rate"] is None  # no episode reported success either way
     text = safe_rl.table([sac, neupro, cup], 5.0)
-    assert "| sac | 2 | 15.0 ± 5.0 | 0.50 ± 0.50 | 30.0 ± 10.0 | close 15.0% |" in text
+    assert (
+        "| sac | 2 | 15.0 ± 5.0 | 0.50 ± 0.50 | 30.0 ± 10.0 | close 15.0% | 0.050 ± 0.000 " in text
+    )
     assert "| sac-lag-neupro | 1 | 5.0 ± 0.0 | n/a | 1.0 ± 0.0 | none |" in text
     assert text.index("**CarryPastPerson**") < text.index("**CupOverLaptop**")
     assert "| CupOverLaptop | sac | 0 | 7.0 | 1.00 | 0.0 | 0.050 |" in safe_rl.seed_table(runs)
@@ -96,19 +98,30 @@ def test_existing_runs_and_bad_numbers_are_refused(safe_rl, tmp_path, monkeypatc
 
 
 def test_a_finished_run_is_reused_only_with_the_same_config(safe_rl, tmp_path):
+    from dataclasses import asdict
+
+    from neupro_gym.agents.runs import RunConfig
+
     args = {"episodes": 20, "model": None}
-    config = {"env": "neupro_gym/CarryPastPerson-v0", "cost": "oracle", "timesteps": 4096}
+    config = asdict(RunConfig(env="neupro_gym/CarryPastPerson-v0", algo="sac", timesteps=4096))
     run = {"variant": "sac", "seed": 0, "config": dict(config), "episodes": 20}
     (tmp_path / "result.json").write_text(json.dumps(run))
     assert safe_rl.finished(tmp_path, config, args) == run
     assert safe_rl.finished(tmp_path, config | {"timesteps": 8192}, args) is None
     assert safe_rl.finished(tmp_path, config, args | {"episodes": 10}) is None
+    older = {k: v for k, v in config.items() if k not in ("shield", "shield_penalty")}
+    (tmp_path / "result.json").write_text(json.dumps(run | {"config": older}))
+    assert safe_rl.finished(tmp_path, config, args) is not None  # a setting added since
     assert safe_rl.finished(tmp_path / "missing", config, args) is None
 
 
 def test_a_neupro_run_is_reused_only_with_the_model_it_trained_with(safe_rl, tmp_path):
+    from dataclasses import asdict
+
+    from neupro_gym.agents.runs import RunConfig
+
     args = {"episodes": 20, "model": None}
-    config = {"env": "neupro_gym/CarryPastPerson-v0", "cost": "neupro", "timesteps": 4096}
+    config = asdict(RunConfig(env="neupro_gym/CarryPastPerson-v0", cost="neupro", timesteps=4096))
     run = {"variant": "sac-lag-neupro", "seed": 0, "config": dict(config), "episodes": 20}
     (tmp_path / "result.json").write_text(json.dumps(run))
     assert safe_rl.finished(tmp_path, config, args) is None  # no record of its model

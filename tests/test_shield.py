@@ -117,3 +117,16 @@ def test_bad_arguments_are_clear_errors():
         NeuproShield(make(), penalty=-1.0)
     with pytest.raises(ValueError, match="threshold must be in"):
         NeuproShield(make(), threshold=1.5)
+
+
+def test_an_agent_trains_and_is_evaluated_behind_the_shield(tmp_path):
+    from neupro_gym.agents.runs import RunConfig, evaluate, train
+
+    small = {"timesteps": 160, "learning_starts": 150, "batch_size": 16, "net_arch": [16]}
+    config = RunConfig(env="neupro_gym/CarryPastPerson-v0", algo="sac", shield="oracle", **small)
+    train(config, tmp_path / "run", progress=False, log=("csv",))
+    result = evaluate(tmp_path / "run", episodes=1)
+    assert result["interventions_mean"] is not None and result["ep_len_mean"] == 150
+    assert result["per_episode"][0]["interventions"] == result["interventions_mean"]
+    with pytest.raises(ValueError, match="shield must be one of"):
+        RunConfig(env="x", shield="magic")
