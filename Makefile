@@ -2,7 +2,7 @@
 VENV ?= .venv
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo lint test
+.PHONY: setup demo lint test docs
 
 setup:
 	@VENV=$(VENV) scripts/setup.sh
@@ -16,3 +16,7 @@ lint: setup
 
 test: lint
 	$(VENV)/bin/python -m pytest
+
+docs: setup
+	$(VENV)/bin/python -m pip install -q -e '.[docs]'
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/python -m mkdocs build --strict

@@ -1,0 +1,51 @@
+site_name: neupro-gym
+site_description: Semantic safety costs for simulated manipulation
+docs_dir: docs
+exclude_docs: |
+  hooks/
+site_dir: build/site
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+nav:
+  - Home: index.md
+  - Install: install.md
+  - Guides:
+      - Wrap a robosuite env: guides/wrapper.md
+      - Write and lint rules: guides/rules.md
+      - The perception model and training: guides/perception.md
+      - Scenes, oracles and the dataset: guides/dataset.md
+      - Agents and logging: guides/agents.md
+      - The shield and calibrated thresholds: guides/shield.md
+      - Benchmarks and results: guides/benchmarks.md
+  - API reference:
+      - Wrappers and the shield: api/wrappers.md
+      - Agents: api/agents.md
+      - Rules and reasoning: api/logic.md
+      - Perception: api/perception.md
+      - Training, evaluation, calibration: api/training.md
+      - Scenes and tasks: api/envs.md
+      - Pictures: api/visualize.md
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]  # envs/ and agents/ install as neupro_gym.envs, neupro_gym.agents
+          options:
+            extensions:
+              - docs/hooks/doctest_fences.py:DoctestFences
+            docstring_style: sphinx
+            show_source: false
+            show_root_heading: true
+            members_order: source
+            filters: ["!^_"]
+            show_root_full_path: false
