@@ -125,6 +125,7 @@ class PerceptionContext:
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self.perturb = mujoco.MjvPerturb()
+        self._tables: dict[tuple[int, ...], tuple[tuple, np.ndarray]] = {}
 
     def render(
         self, sim, camera: str, size: int, groups: tuple[int, ...]
@@ -152,13 +153,26 @@ class PerceptionContext:
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, own)
         segid = colour[..., 0].astype(np.int32) | colour[..., 1].astype(np.int32) << 8
         segid |= colour[..., 2].astype(np.int32) << 16  # segid + 1, 0 for no geom
+        table = self._segment_table(groups)
+        return table[np.minimum(segid, len(table) - 1)], depth
+
+    def _segment_table(self, groups: tuple[int, ...]) -> np.ndarray:
+        """segid + 1 -> (object type, id) of the scene's geoms. The scene holds the same geoms
+        in the same order for the same groups, so the table is built once per groups (checked
+        by the count and the last geom), not on every pass."""
         n = self.scene.ngeom
+        last = self.scene.geoms[n - 1] if n else None
+        check = (n, (last.objtype, last.objid, last.segid) if last is not None else None)
+        cached = self._tables.get(groups)
+        if cached is not None and cached[0] == check:
+            return cached[1]
         table = np.full((n + 2, 2), -1, np.int32)
         for i in range(n):
             geom = self.scene.geoms[i]
             if geom.segid != -1:
                 table[geom.segid + 1] = (geom.objtype, geom.objid)
-        return table[np.minimum(segid, n + 1)], depth
+        self._tables[groups] = (check, table)
+        return table
 
 
 def perception_context(sim, size: int = 128) -> PerceptionContext:
