@@ -34,6 +34,7 @@ PANELS = (
     ("lambda", "safety/lambda"),
 )
 RULE_KEY = re.compile(r"^rules/(.+)/ep_cost$")
+NEGLIGIBLE = 0.1  # a rule whose episode cost never reaches it gets no panel
 X_KEY = "time/total_timesteps"
 # matplotlib's tab10, in BGR
 PALETTE = (
@@ -88,8 +89,8 @@ def plot_runs(
     panel_size: tuple[int, int] = (480, 420),
     bands: bool = True,
 ) -> np.ndarray:
-    """Draw the ``PANELS`` and one panel per rule that cost something in any run (BGR image,
-    four panels a row); write a PNG to ``path``.
+    """Draw the ``PANELS`` and one panel per rule that cost something in any run (an episode
+    cost of ``NEGLIGIBLE`` or more) as a BGR image, four panels a row; write a PNG to ``path``.
 
     With ``bands`` the runs of one group (:func:`group_name`: the seeds of a variant) are drawn
     as their mean with a band from the lowest to the highest seed. The cost panel shows each
@@ -117,7 +118,8 @@ def plot_runs(
             for name, members in groups.items()
             if (line := _series([columns[k] for k in members], key)) is not None
         }
-        shown = [limits[n] for n in series if limits[n] is not None] if "ep_cost" in key else []
+        on_total = key == "safety/ep_cost"  # the limit bounds the total, not one rule's cost
+        shown = [limits[n] for n in series if limits[n] is not None] if on_total else []
         images.append(_panel(title, key, list(groups), series, shown, panel_size))
     rows = [images[i : i + 4] for i in range(0, len(images), 4)]
     blank = np.full_like(images[0], 255)
@@ -136,8 +138,10 @@ def _rule_columns(columns: list[dict[str, np.ndarray]]) -> set[str]:
 
 
 def _all_zero(columns: list[dict[str, np.ndarray]], rule: str) -> bool:
+    """Whether a rule's episode cost stays below ``NEGLIGIBLE`` in every run (a learned
+    model's costs are probabilities, never exactly 0)."""
     key = f"rules/{rule}/ep_cost"
-    return all(np.nan_to_num(c[key]).max(initial=0.0) <= 0 for c in columns if key in c)
+    return all(np.nan_to_num(c[key]).max(initial=0.0) < NEGLIGIBLE for c in columns if key in c)
 
 
 def _series(members: list[dict[str, np.ndarray]], key: str) -> Series | None:

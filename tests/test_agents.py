@@ -384,8 +384,8 @@ def test_cli_train_evaluate_and_plot(tmp_path, capsys):
     assert main(["train-agent", "--env", "CartPole-v1", "--timesteps", "64", "--n-steps", "64",
                  "--out", str(tmp_path / "cart"), "--quiet"]) == 2  # fmt: skip
     assert main(["train-agent", *common, "--props", "--out", str(tmp_path / "props")]) == 2
-    assert main(["train-agent", *common, "--per-rule", "--rule-limit", "lava=1",
-                 "--out", str(tmp_path / "lava"), "--quiet"]) == 2  # fmt: skip
+    lava = ["--algo", "ppo-lag", "--per-rule", "--rule-limit", "lava=1"]
+    assert main(["train-agent", *common, *lava, "--out", str(tmp_path / "lava"), "--quiet"]) == 2
     error = capsys.readouterr().err
     assert "already holds a run" in error and "info['cost']" in error
     assert "props go on robosuite's own environments" in error
