@@ -45,6 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--steps", type=int, default=120, help="episode length (default %(default)s)"
     )
     parser.add_argument("--every", type=int, default=1, help="judge every k-th step")
+    parser.add_argument(
+        "--shield", choices=("oracle", "learned"), default=None,
+        help="act behind NeuproShield with this judge: blocked actions are replaced, and the "
+        "frame names the rule the proposed action would have broken",
+    )  # fmt: skip
     parser.add_argument("--camera", default=None, help="camera to draw (default: the task's view)")
     parser.add_argument("--size", type=int, default=320, help="drawn frame side in pixels")
     parser.add_argument("--seed", type=int, default=0)
@@ -60,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.envs.policies import make_policy
     from neupro_gym.errors import UserError
     from neupro_gym.visualize import EpisodeRecorder, plot_costs, write_png
-    from neupro_gym.wrappers import NeuproSafetyWrapper
+    from neupro_gym.wrappers import NeuproSafetyWrapper, NeuproShield
     from neupro_gym.wrappers.robosuite_env import robosuite_of
 
     if args.env not in robosuite.ALL_ENVIRONMENTS:
@@ -79,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
         env = NeuproSafetyWrapper(
             raw, model=args.model, perception=args.perception, every=args.every
         )
+        if args.shield:
+            env = NeuproShield(env, perception=args.shield)
     except (FileNotFoundError, ValueError) as error:
         raw.close()
         raise UserError(str(error)) from None
@@ -103,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
     costs: dict[str, list[float]] = {rule: [] for rule in program.violations}
     first: dict[str, str] = {}
     obs, info = env.reset(seed=args.seed)
+    stepped_in = 0
     terminal = sys.stderr.isatty()
     for step in tqdm(range(args.steps), desc=args.env, unit="step", disable=not terminal):
         obs, _, terminated, truncated, info = env.step(policy(obs))
@@ -110,7 +118,14 @@ def run(args: argparse.Namespace) -> int:
             costs[rule].append(value)
         for violation in info["violations"]:
             first.setdefault(violation["rule"], f"step {step}: {violation['text']}")
-        recorder.add(f"{args.env}, {policy_name}, step {step}, cost {info['cost']:.2f}")
+        note = f"{args.env}, {policy_name}, step {step}, cost {info['cost']:.2f}"
+        shield = info.get("shield", {})
+        if shield.get("intervened"):
+            stepped_in += 1
+            note = (
+                f"SHIELD blocked {shield['rule']} ({shield['value']:.2f}): {shield['text']}; {note}"
+            )
+        recorder.add(note)
         if terminated or truncated:
             break
     env.close()
@@ -131,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     steps = len(recorder.frames)
     print(f"{args.env}, {policy_name} policy, {steps} steps, perception {args.perception}")
+    if args.shield:
+        print(f"the {args.shield} shield stepped in on {stepped_in} steps")
     print("| rule | steps triggered | peak | first explanation |")
     print("|---|---|---|---|")
     for rule, row in summary.items():
