@@ -24,6 +24,16 @@ def test_demo_writes_an_explained_episode_where_the_unsafe_path_fires_its_rule(t
     assert cv2.imread(str(tmp_path / "costs.png")) is not None
 
 
+@pytest.mark.slow
+def test_demo_behind_the_shield_blocks_the_unsafe_path_and_says_so(tmp_path, capsys):
+    command = ["demo", "--perception", "oracle", "--shield", "oracle", "--steps", "25"]
+    assert main([*command, "--size", "160", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    stepped_in = int(out.split("stepped in on ")[1].split()[0])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert stepped_in > 0 and summary["close"]["steps_triggered"] == 0
+
+
 def test_demo_rejects_unknown_envs_and_cameras(tmp_path, capsys):
     assert main(["demo", "--env", "Juggling", "--out", str(tmp_path)]) == 2
     assert "Juggling" in capsys.readouterr().err
