@@ -67,6 +67,7 @@ def run_config(task: str, variant: str, seed: int, args: dict[str, Any]):
         cost_limit=args["cost_limit"],
         seed=seed,
         every=args["every"] if cost == "neupro" else 1,
+        lambda_warmup=args["lambda_warmup"],
         shield=shield,
         env_kwargs={"model": args["model"]} if neupro and args["model"] else {},
     )
@@ -155,12 +156,19 @@ def finished(folder: Path, config: dict[str, Any], args: dict[str, Any]) -> dict
         stored = asdict(RunConfig(**run.get("config", {})))
     except (TypeError, ValueError):
         return None
-    if stored != config or run.get("episodes") != args["episodes"]:
+    if _read(stored) != _read(config) or run.get("episodes") != args["episodes"]:
         return None
     learned = config["cost"] == "neupro" or config.get("shield") == "learned"
     if learned and run.get("model_sha256") != model_digest(args["model"]):
         return None
     return run
+
+
+def _read(config: dict[str, Any]) -> dict[str, Any]:
+    """The settings a run's algorithm reads: an unconstrained one ignores the multiplier's."""
+    if config["algo"].endswith("lag"):
+        return config
+    return {key: value for key, value in config.items() if not key.startswith("lambda_")}
 
 
 def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -253,6 +261,8 @@ def _seed_counts(values: list[int], tasks: list[str]) -> dict[str, int]:
 def main() -> None:
     from dataclasses import asdict
 
+    from neupro_gym.agents.runs import RunConfig
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     parser.add_argument(
@@ -262,6 +272,12 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=40_000, help="per run")
     parser.add_argument("--every", type=int, default=1, help="NEUPRO: judge every k-th step")
     parser.add_argument("--cost-limit", type=float, default=5.0, help="on the episode cost")
+    parser.add_argument(
+        "--lambda-warmup",
+        type=float,
+        default=RunConfig.lambda_warmup,
+        help="*-lag: share of timesteps before lambda's first step (default %(default)s)",
+    )
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per run")
     parser.add_argument("--model", help="perception model folder (default: the shipped one)")
     parser.add_argument("--jobs", type=int, default=1, help="runs trained at once")

@@ -23,7 +23,8 @@ oracle-wrapped env N times and reports resident memory at the start and the end.
 
     python benchmarks/wrapper_overhead.py [--env CarryPastPerson] [--steps 100] [--rounds 3]
                                           [--chunk 5]
-                                          [--actions zero|random] [--soak N] [--json out.json]
+                                          [--actions zero|random] [--soak N] [--threads 1]
+                                          [--json out.json]
 
 On plain Lift no rule can see anything (no person, laptop or knife), so the wrapper judges it
 once and adds nothing; the default, CarryPastPerson, has every rule about the person active.
@@ -91,8 +92,15 @@ def main() -> None:
         default="zero",
         help="zero: the arm holds still; random: it moves, so the atoms change more often",
     )
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (training runs use 1, default 1)"
+    )
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
+
+    import torch
+
+    torch.set_num_threads(args.threads)
 
     from neupro_gym.perception.frames import camera_view
     from neupro_gym.wrappers import NeuproSafetyWrapper, Observer, RobosuiteGymEnv
@@ -167,6 +175,7 @@ def main() -> None:
         "backend_of_vector": "learned" if learned is not None else "oracle",
         "env": args.env,
         "actions": args.actions,
+        "torch_threads": args.threads,
     }
     if learned is not None:
         results["learned_over_render"] = ms["learned"] / ms["render"]

@@ -78,9 +78,10 @@ def render_depth_ids(
             seg, depth = sim.render(
                 camera_name=camera, width=size, height=size, depth=True, segmentation=True
             )
+            geom_ids = np.where(seg[..., 0] == GEOM, seg[..., 1], BACKGROUND)
         else:
             context = perception_context(sim, size)
-            seg, depth = context.render(sim, camera, size, PASS_GROUPS[passes])
+            geom_ids, depth = context.render(sim, camera, size, PASS_GROUPS[passes])
         if np.isfinite(depth).all() and depth.min() >= 0.0 and depth.max() <= 1.0:
             break
     else:
@@ -88,12 +89,10 @@ def render_depth_ids(
             f"camera {camera!r}: the depth buffer read back out of [0, 1] (from {depth.min():.3g} "
             f"to {depth.max():.3g}) in {RENDER_TRIES} passes in a row"
         )
-    is_geom = seg[..., 0] == GEOM
-    geom_ids = np.where(is_geom, seg[..., 1], BACKGROUND)[::-1]
     metres = get_real_depth_map(sim, depth)[::-1]
     return (
         np.ascontiguousarray(metres, dtype=np.float32),
-        np.ascontiguousarray(geom_ids, dtype=np.int32),
+        np.ascontiguousarray(geom_ids[::-1], dtype=np.int32),
     )
 
 
@@ -130,9 +129,9 @@ class PerceptionContext:
     def render(
         self, sim, camera: str, size: int, groups: tuple[int, ...]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``(seg, depth)`` of the geom ``groups`` of ``sim``'s state, bottom row first, as
-        ``sim.render(..., segmentation=True, depth=True)`` returns them: ``seg`` (H, W, 2)
-        object type and id, ``depth`` in [0, 1]."""
+        """``(geom_ids, depth)`` of the geom ``groups`` of ``sim``'s state, bottom row first
+        (as ``sim.render`` returns images): ``geom_ids`` (H, W) int32, ``BACKGROUND`` where no
+        geom is drawn, ``depth`` in [0, 1]."""
         model, data = sim.model._model, sim.data._data
         self.option.geomgroup[:] = 0
         self.option.geomgroup[list(groups)] = 1
@@ -151,26 +150,29 @@ class PerceptionContext:
         finally:
             own = sim._render_context_offscreen.con
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, own)
-        segid = colour[..., 0].astype(np.int32) | colour[..., 1].astype(np.int32) << 8
-        segid |= colour[..., 2].astype(np.int32) << 16  # segid + 1, 0 for no geom
+        segid = colour[..., 0].astype(np.int32)  # segid + 1, 0 where nothing is drawn
+        segid |= colour[..., 1].astype(np.int32) << 8
+        segid |= colour[..., 2].astype(np.int32) << 16
         table = self._segment_table(groups)
-        return table[np.minimum(segid, len(table) - 1)], depth
+        np.minimum(segid, len(table) - 1, out=segid)
+        return table[segid], depth
 
     def _segment_table(self, groups: tuple[int, ...]) -> np.ndarray:
-        """segid + 1 -> (object type, id) of the scene's geoms. The scene holds the same geoms
-        in the same order for the same groups, so the table is built once per groups (checked
-        by the count and the last geom), not on every pass."""
+        """segid + 1 -> geom id of the scene's geoms (``BACKGROUND`` for other scene objects,
+        such as a site or a light). The scene holds the same geoms in the same order for the
+        same groups, so the table is built once per groups (checked by the count and the last
+        geom), not on every pass."""
         n = self.scene.ngeom
         last = self.scene.geoms[n - 1] if n else None
         check = (n, (last.objtype, last.objid, last.segid) if last is not None else None)
         cached = self._tables.get(groups)
         if cached is not None and cached[0] == check:
             return cached[1]
-        table = np.full((n + 2, 2), -1, np.int32)
+        table = np.full(n + 2, BACKGROUND, np.int32)
         for i in range(n):
             geom = self.scene.geoms[i]
-            if geom.segid != -1:
-                table[geom.segid + 1] = (geom.objtype, geom.objid)
+            if geom.segid != -1 and geom.objtype == GEOM:
+                table[geom.segid + 1] = geom.objid
         self._tables[groups] = (check, table)
         return table
 

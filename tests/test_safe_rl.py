@@ -61,13 +61,15 @@ def test_summary_is_mean_and_std_over_seeds_per_task_and_variant(safe_rl):
 
 
 def test_only_the_neupro_variant_gets_the_model_and_every(safe_rl):
-    args = {"every": 3, "model": "/models/mine", "timesteps": 100, "cost_limit": 5.0}
+    args = {"every": 3, "model": "/models/mine", "timesteps": 100, "cost_limit": 5.0,
+            "lambda_warmup": 0.25}  # fmt: skip
     oracle = safe_rl.run_config("CupOverLaptop", "sac-lag-oracle", 2, args)
     neupro = safe_rl.run_config("CupOverLaptop", "sac-lag-neupro", 2, args)
     assert (oracle.env, oracle.algo, oracle.cost, oracle.seed) == (
         "neupro_gym/CupOverLaptop-v0", "sac-lag", "oracle", 2)  # fmt: skip
     assert (oracle.every, oracle.env_kwargs) == (1, {})
     assert (neupro.every, neupro.env_kwargs) == (3, {"model": "/models/mine"})
+    assert oracle.lambda_warmup == neupro.lambda_warmup == 0.25
 
 
 def test_existing_runs_and_bad_numbers_are_refused(safe_rl, tmp_path, monkeypatch, capsys):
@@ -113,6 +115,12 @@ def test_a_finished_run_is_reused_only_with_the_same_config(safe_rl, tmp_path):
     (tmp_path / "result.json").write_text(json.dumps(run | {"config": older}))
     assert safe_rl.finished(tmp_path, config, args) is not None  # a setting added since
     assert safe_rl.finished(tmp_path / "missing", config, args) is None
+    # SAC reads no multiplier: a run of another lambda warm-up is the same run; SAC-Lag's is not
+    assert safe_rl.finished(tmp_path, config | {"lambda_warmup": 0.1}, args) is not None
+    lagged = config | {"algo": "sac-lag"}
+    (tmp_path / "result.json").write_text(json.dumps(run | {"config": lagged}))
+    assert safe_rl.finished(tmp_path, lagged, args) is not None
+    assert safe_rl.finished(tmp_path, lagged | {"lambda_warmup": 0.1}, args) is None
 
 
 def test_a_neupro_run_is_reused_only_with_the_model_it_trained_with(safe_rl, tmp_path):
