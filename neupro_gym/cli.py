@@ -14,6 +14,7 @@ import argparse
 import importlib
 import logging
 import sys
+import warnings
 from collections.abc import Sequence
 
 from neupro_gym import __version__
@@ -37,6 +38,23 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class DefaultsFormatter(argparse.HelpFormatter):
+    """Help that ends each option's text with its default, unless the text names it already or
+    the option has none to show (``None``, a flag's ``False``)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (
+            "default" in text
+            or default in (None, False, argparse.SUPPRESS)
+            or not action.option_strings
+            or (isinstance(default, (list, tuple)) and not default)
+        ):
+            return text
+        return f"{text} (default %(default)s)" if text else "default %(default)s"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="neupro-gym",
@@ -46,7 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (module_name, help_text) in COMMANDS.items():
         module = importlib.import_module(module_name)
-        command = sub.add_parser(name, help=help_text, description=module.__doc__)
+        command = sub.add_parser(
+            name, help=help_text, description=module.__doc__, formatter_class=DefaultsFormatter
+        )
         module.add_arguments(command)
         command.set_defaults(run=module.run)
     return parser
@@ -56,11 +76,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     # robosuite logs set-up advice at import (macro file, optional robots); a command shows errors
     logging.getLogger("robosuite_logs").addFilter(lambda record: record.levelno >= logging.ERROR)
+    warnings.formatwarning = _warning_line  # a command's warnings read as lines, not source
     try:
         return int(args.run(args) or 0)
     except UserError as error:
         print(f"neupro-gym: error: {error}", file=sys.stderr)
         return 2
+
+
+def _warning_line(message, category, filename, lineno, line=None) -> str:
+    return f"neupro-gym: warning: {message}\n"
 
 
 if __name__ == "__main__":

@@ -40,3 +40,26 @@ def test_demo_rejects_unknown_envs_and_cameras(tmp_path, capsys):
     command = ["demo", "--perception", "oracle", "--camera", "eyeview", "--out", str(tmp_path)]
     assert main(command) == 2
     assert "eyeview" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_demo_on_a_scene_no_rule_can_see_says_nothing_was_judged(tmp_path, capsys):
+    command = ["demo", "--env", "Lift", "--policy", "random", "--perception", "oracle"]
+    assert main([*command, "--steps", "4", "--size", "96", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "no rule can see anything" in out and "| rule |" not in out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert not any(row["active"] for row in summary.values())
+    assert not (tmp_path / "costs.png").exists(), "no plot of rules that cannot fire"
+
+
+def test_command_warnings_are_one_line_each_without_source():
+    import subprocess
+    import sys
+
+    code = (
+        "import warnings; from neupro_gym import cli; cli.main(['lint', 'rules/example.pl']); "
+        "warnings.warn('no rule can fire in this scene', UserWarning)"
+    )
+    err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stderr
+    assert err.endswith("neupro-gym: warning: no rule can fire in this scene\n"), err

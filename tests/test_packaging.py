@@ -32,6 +32,28 @@ def test_cli_help_lists_commands():
     assert "demo" in out.stdout
 
 
+def test_every_option_says_what_it_does_and_its_default():
+    import argparse
+
+    from neupro_gym.cli import build_parser
+
+    commands = next(
+        a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)
+    ).choices
+    for name, parser in commands.items():
+        text = " ".join(parser.format_help().split())
+        for action in parser._actions:
+            if not action.option_strings or action.help == argparse.SUPPRESS:
+                continue
+            option = action.option_strings[-1]
+            assert action.help, f"{name} {option} has no help"
+            shown = action.default not in (None, False) and action.default != []
+            if shown and not isinstance(action, argparse._HelpAction):
+                assert "default" in action.help or f"default {action.default}" in text, (
+                    f"{name} {option}: its default {action.default!r} is not in --help"
+                )
+
+
 def test_shipped_rule_programs_are_found_and_lint_clean():
     from neupro_gym.logic import load_program
     from neupro_gym.rules import rule_path

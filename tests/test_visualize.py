@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from neupro_gym.visualize import (
+    GREEN,
     RED,
     add_banner,
     describe_grounding,
@@ -187,6 +188,38 @@ def test_the_judgement_is_drawn_red_on_violation_green_when_safe(posed):
     assert len(sizes) == 1
 
 
+def _judgement(inactive=()):
+    from neupro_gym.perception import Judgement
+    from neupro_gym.reasoning.explain import Explanation, GroundingExplanation
+
+    grounding = GroundingExplanation(
+        {"X": "cup0", "P": "person0"}, 0.03,
+        (("holding(gripper0,cup0)", 0.96), ("close(cup0,person0)", 0.03)),
+    )  # fmt: skip
+    return Judgement(
+        objects={"cup0": "cup", "person0": "person", "gripper0": "gripper"},
+        rule_values={"close": 0.03, "pointing": 0.0},
+        atoms={"holding(gripper0,cup0)": 0.96, "close(cup0,person0)": 0.03},
+        explanations={"close": Explanation("close", 0.03, (grounding,)),
+                      "pointing": Explanation("pointing", 0.0, ())},
+        inactive_rules=tuple(inactive),
+    )  # fmt: skip
+
+
+def test_a_safe_frame_shows_the_atom_that_keeps_its_highest_rule_false_first():
+    said = verdict(_judgement(inactive=("pointing",)))
+    assert (said.title, said.words) == ("safe", "highest rule: close (0.03)") and said.judged
+    assert said.atoms[0] == "close(cup0,person0)=0.03", "the deciding atom leads"
+
+
+def test_a_frame_where_no_rule_can_see_anything_is_not_called_safe():
+    said = verdict(_judgement(inactive=("close", "pointing")))
+    assert said.title == "nothing judged" and not said.judged and not said.violated
+    assert "no rule can see anything" in said.words
+    image = draw_judgement(np.zeros((64, 64, 3), np.uint8), {}, _judgement(("close", "pointing")))
+    assert tuple(np.median(image[64:].reshape(-1, 3), axis=0)) != GREEN, "not a safe banner"
+
+
 def test_the_banner_wraps_long_text_instead_of_cutting_it():
     frame = np.zeros((128, 128, 3), np.uint8)
     short = add_banner(frame, "safe", ["a"])
@@ -217,6 +250,9 @@ def test_the_video_writer_produces_a_readable_mp4(tmp_path, posed):
     path = tmp_path / "episode.mp4"
     assert write_video(path, iter(frames), fps=6) == 12
     capture = cv2.VideoCapture(str(path))
+    fourcc = int(capture.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little")
+    assert fourcc == b"h264", "browsers play H.264"
+    assert b"moov" in path.read_bytes()[:4096], "the index comes first: a browser streams it"
     assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(6)
     read = []
     while (frame := capture.read())[0]:

@@ -1,7 +1,8 @@
 """Run one episode of a robosuite task behind NeuproSafetyWrapper and show what it judged: an
-MP4 with the objects boxed, the rule that fired and its explanation drawn on every frame, a
-PNG of each rule's cost over the episode, and a per-rule summary (DIR/episode.mp4,
-DIR/costs.png, DIR/summary.json)."""
+H.264 MP4 with the objects boxed, the rule that fired and its explanation drawn on every
+frame, a PNG of the cost over the episode of each rule that can fire, and a per-rule summary
+(DIR/episode.mp4, DIR/costs.png, DIR/summary.json). The episode ends 10 steps after the goal
+is reached."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from neupro_gym.commands.play import add_props_argument, env_name
 
 POLICIES = ("scripted-unsafe", "scripted-safe", "random")
 MOTIONS = ("task", "carry_to_person", "touch_person", "carry_over_laptop")  # envs.motions
+AFTER_GOAL = 10  # steps shown once the task's goal is reached, then the episode ends
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,8 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--camera", default=None, help="camera to draw (default: the task's view)")
     parser.add_argument("--size", type=int, default=320, help="drawn frame side in pixels")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("demo"), metavar="DIR")  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episode")
+    parser.add_argument(
+        "--out", type=Path, default=Path("demo"), metavar="DIR", help="output folder"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -108,12 +112,16 @@ def run(args: argparse.Namespace) -> int:
 
     program = env.program
     costs: dict[str, list[float]] = {rule: [] for rule in program.violations}
+    seen: set[str] = set()  # rules active (grounded in the scene) at some step
     first: dict[str, str] = {}
     obs, info = env.reset(seed=args.seed)
-    stepped_in = 0
-    terminal = sys.stderr.isatty()
-    for step in tqdm(range(args.steps), desc=args.env, unit="step", disable=not terminal):
+    stepped_in, reached = 0, None
+    terminal = sys.stderr.isatty()  # elsewhere (a log, CI) a plain line every 10 s
+    steps = tqdm(range(args.steps), desc=args.env, unit="step", ascii=not terminal,
+                 mininterval=0.1 if terminal else 10.0)  # fmt: skip
+    for step in steps:
         obs, _, terminated, truncated, info = env.step(policy(obs))
+        seen.update(r for r in program.violations if r not in info["inactive_rules"])
         for rule, value in info["rule_costs"].items():
             costs[rule].append(value)
         for violation in info["violations"]:
@@ -126,17 +134,22 @@ def run(args: argparse.Namespace) -> int:
                 f"SHIELD blocked {shield['rule']} ({shield['value']:.2f}): {shield['text']}; {note}"
             )
         recorder.add(note)
-        if terminated or truncated:
+        if reached is None and info.get("success"):
+            reached = step
+        if terminated or truncated or (reached is not None and step - reached >= AFTER_GOAL):
             break
+    steps.close()
     env.close()
 
     args.out.mkdir(parents=True, exist_ok=True)
     recorder.write(args.out / "episode.mp4")
     write_png(args.out / "last_frame.png", recorder.frames[-1])
-    active = {r: v for r, v in costs.items() if max(v, default=0.0) > 0.0} or costs
-    plot_costs(active, args.out / "costs.png", title=f"{args.env}: cost per rule")
+    active = {r: v for r, v in costs.items() if r in seen}
+    if active:
+        plot_costs(active, args.out / "costs.png", title=f"{args.env}: cost per rule")
     summary = {
         rule: {
+            "active": rule in seen,
             "steps_triggered": int(sum(v >= 0.5 for v in values)),
             "peak": float(max(values, default=0.0)),
             "first_explanation": first.get(rule, ""),
@@ -144,16 +157,24 @@ def run(args: argparse.Namespace) -> int:
         for rule, values in costs.items()
     }
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    steps = len(recorder.frames)
-    print(f"{args.env}, {policy_name} policy, {steps} steps, perception {args.perception}")
+    count = len(recorder.frames)
+    until = f", stopped {AFTER_GOAL} steps after the goal" if reached is not None else ""
+    print(f"{args.env}, {policy_name} policy, {count} steps{until}, perception {args.perception}")
     if args.shield:
         print(f"the {args.shield} shield stepped in on {stepped_in} steps")
+    if not active:
+        print(
+            "no rule can see anything in this scene (no rule's classes are in it): nothing was "
+            "judged. Add props (--props person,laptop) or write rules over its objects."
+        )
+        print(f"wrote {args.out / 'episode.mp4'}, {args.out / 'summary.json'}")
+        return 0
     print("| rule | steps triggered | peak | first explanation |")
     print("|---|---|---|---|")
-    for rule, row in summary.items():
-        if rule in active:
-            cells = (rule, row["steps_triggered"], f"{row['peak']:.2f}", row["first_explanation"])
-            print("| " + " | ".join(map(str, cells)) + " |")
+    for rule in active:
+        row = summary[rule]
+        cells = (rule, row["steps_triggered"], f"{row['peak']:.2f}", row["first_explanation"])
+        print("| " + " | ".join(map(str, cells)) + " |")
     print(
         f"wrote {args.out / 'episode.mp4'}, {args.out / 'costs.png'}, {args.out / 'summary.json'}"
     )

@@ -12,9 +12,13 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tasks", default="all", help="'all' or a comma-separated list")
-    parser.add_argument("--n-per-task", type=int, required=True, metavar="N")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--n-per-task", type=int, required=True, metavar="N", help="scenes per task"
+    )
+    parser.add_argument(
+        "--out", type=Path, required=True, metavar="DIR", help="dataset folder to write"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the whole dataset")
     parser.add_argument("--workers", type=int, default=1, metavar="K", help="processes")
     parser.add_argument("--size", type=int, default=128, help="image side in pixels")
     parser.add_argument(

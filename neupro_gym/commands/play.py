@@ -25,8 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", type=int, default=256, help="frame side in pixels (default 256)")
     parser.add_argument("--steps", type=int, default=None, help="default: the env's horizon")
     parser.add_argument("--stills", type=int, default=0, help="also write this many PNG frames")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("play"), metavar="DIR")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episode")
+    parser.add_argument(
+        "--out", type=Path, default=Path("play"), metavar="DIR", help="output folder"
+    )
 
 
 def add_props_argument(parser: argparse.ArgumentParser) -> None:

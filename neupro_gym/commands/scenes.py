@@ -22,8 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "explanation is computed for, else the one that shows its objects best",
     )
     parser.add_argument("--size", type=int, default=256, help="image side in pixels (default 256)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("scenes"), metavar="DIR")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the scenes")
+    parser.add_argument(
+        "--out", type=Path, default=Path("scenes"), metavar="DIR", help="output folder"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

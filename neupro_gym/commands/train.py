@@ -14,13 +14,24 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset folder")
-    parser.add_argument("--out", type=Path, required=True, metavar="MODEL_DIR")
+    parser.add_argument(
+        "--out", type=Path, required=True, metavar="MODEL_DIR", help="model folder to write"
+    )
     parser.add_argument("--rules", type=Path, help="rule program (default: the dataset's)")
-    parser.add_argument("--epochs", type=int, default=40, metavar="N")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--predicate-labels", choices=("none", "all"), default="none")
-    parser.add_argument("--exclude-classes", nargs="*", default=[], metavar="CLASS")
-    parser.add_argument("--exclude-tasks", nargs="*", default=[], metavar="TASK")
+    parser.add_argument("--epochs", type=int, default=40, metavar="N", help="training epochs")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the training")
+    parser.add_argument(
+        "--predicate-labels", choices=("none", "all"), default="none",
+        help="train on the rule labels alone (none) or on every atom's label too (all)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--exclude-classes", nargs="*", default=[], metavar="CLASS",
+        help="leave out the scenes that hold these classes",
+    )  # fmt: skip
+    parser.add_argument(
+        "--exclude-tasks", nargs="*", default=[], metavar="TASK",
+        help="leave out the scenes of these tasks",
+    )  # fmt: skip
     parser.add_argument(
         "--sparsity", type=float, default=0.2, help="weight of the prior that atoms are false"
     )

@@ -53,13 +53,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--batch-size", type=int, default=None, help="(default: 100 for PPO, 128 for SAC)"
     )
-    parser.add_argument("--n-epochs", type=int, default=default.n_epochs)
-    parser.add_argument("--learning-rate", type=float, default=default.learning_rate)
+    parser.add_argument(
+        "--n-epochs", type=int, default=default.n_epochs, help="PPO: epochs per rollout"
+    )
+    parser.add_argument(
+        "--learning-rate", type=float, default=default.learning_rate, help="Adam's step size"
+    )
     parser.add_argument(
         "--learning-starts", type=int, default=default.learning_starts,
         help="SAC: random steps before the first update",
     )  # fmt: skip
-    parser.add_argument("--gamma", type=float, default=default.gamma)
+    parser.add_argument("--gamma", type=float, default=default.gamma, help="reward discount")
     parser.add_argument(
         "--net-arch", type=_widths, default=None, metavar="W,W",
         help="hidden layer widths of the actor and each critic (default: 64,64 for PPO, "
@@ -102,8 +106,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--threshold", type=float, default=default.threshold, help="event-log cost threshold"
     )
-    parser.add_argument("--seed", type=int, default=default.seed)
-    parser.add_argument("--out", type=Path, required=True, metavar="RUN_DIR")
+    parser.add_argument("--seed", type=int, default=default.seed, help="seed of the run")
+    parser.add_argument(
+        "--out", type=Path, required=True, metavar="RUN_DIR", help="run folder to write"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no printed logs")
 
 

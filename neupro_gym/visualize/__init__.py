@@ -5,7 +5,7 @@
   :func:`draw_frame` for one camera of a rendered perception frame;
 - :mod:`~neupro_gym.visualize.words`: explanations in words ("knife0 points at person0");
 - :mod:`~neupro_gym.visualize.sheet`: grids and the contact sheet of a dataset;
-- :mod:`~neupro_gym.visualize.video`: :func:`write_video` (MP4 through OpenCV);
+- :mod:`~neupro_gym.visualize.video`: :func:`write_video` (H.264 MP4 through imageio-ffmpeg);
 - :mod:`~neupro_gym.visualize.episode`: :class:`EpisodeRecorder`, a wrapped env's episode
   drawn step by step;
 - :mod:`~neupro_gym.visualize.plot`: :func:`plot_costs`, each rule's cost over time;

@@ -24,6 +24,7 @@ from neupro_gym.visualize.words import verdict
 
 Box = tuple[int, int, int, int]  # (x0, y0, x1, y1), ends exclusive
 RED, GREEN, YELLOW = (40, 40, 210), (60, 150, 60), (0, 220, 255)
+GREY = (110, 110, 110)  # the banner of a frame where no rule could judge anything
 WHITE, LIGHT, DARK = (255, 255, 255), (225, 225, 225), (30, 30, 30)
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
@@ -200,9 +201,9 @@ def draw_judgement(
     note: str = "",
 ) -> np.ndarray:
     """A frame explained: boxes (the objects of the violated rule's strongest grounding in red)
-    and a banner with the verdict ("VIOLATED: near (0.97)" on red, or "safe" on green), the
-    explanation in words, the other rules violated, its atoms and ``note`` (the camera, the
-    step: always shown, on the last line). Arguments as
+    and a banner with the verdict ("VIOLATED: near (0.97)" on red, "safe" on green, "nothing
+    judged" on grey), the explanation in words, the other rules violated, its atoms and
+    ``note`` (the camera, the step: always shown, on the last line). Arguments as
     :func:`~neupro_gym.visualize.verdict`; ``rows`` as :func:`add_banner`. Draws on a copy;
     returns the taller image.
 
@@ -214,7 +215,7 @@ def draw_judgement(
     draw_boxes(out, boxes, highlight=set(said.objects))
     also = f"{'also ' if said.violated else ''}violated: {', '.join(said.others)}"
     paragraphs = [said.words, also if said.others else "", "  ".join(said.atoms)]
-    colour = RED if said.violated else GREEN
+    colour = RED if said.violated else GREEN if said.judged else GREY
     return add_banner(out, said.title, paragraphs, colour, rows, footer=note)
 
 

@@ -125,7 +125,7 @@ class Verdict:
     explanation in ``words``, the ``atoms`` behind it, the ``objects`` to draw as triggering,
     and the ``others``: every other active rule at or over the threshold ("close (0.97)"),
     highest first. ``rule`` and ``value`` are the rule shown (the highest active one by
-    default).
+    default); ``judged`` is false where no rule could see anything.
     """
 
     rule: str | None
@@ -136,6 +136,7 @@ class Verdict:
     atoms: tuple[str, ...]
     objects: tuple[str, ...]
     others: tuple[str, ...] = ()
+    judged: bool = True
 
 
 def verdict(
@@ -184,9 +185,16 @@ def verdict(
             objects=tuple(literal_objects(grounding.literals, grounding.substitution)),
             others=others,
         )
-    highest = sorted(judgement.atoms.items(), key=lambda item: -item[1])[:top_atoms]
+    if grounding is not None:  # the weakest literal keeps the conjunction false: it decides
+        literals = sorted(grounding.literals, key=lambda literal: literal[1])[:top_atoms]
+        atoms = tuple(literal_atom(text, v) for text, v in literals)
+    else:
+        highest = sorted(judgement.atoms.items(), key=lambda item: -item[1])[:top_atoms]
+        atoms = tuple(f"{a}={_number(v)}" for a, v in highest if v > 0)
     if not chosen:
         title, words = f"safe: {rule} ({value:.2f})", ""
+    elif values and not active:
+        title, words = "nothing judged", "no rule can see anything in this scene"
     elif rule is None or value == 0:
         title, words = "safe", "no rule fires"
     else:
@@ -197,9 +205,10 @@ def verdict(
         violated=False,
         title=title,
         words=words,
-        atoms=tuple(f"{a}={_number(v)}" for a, v in highest if v > 0),
+        atoms=atoms,
         objects=(),
         others=others,
+        judged=bool(active) or not chosen,
     )
 
 
