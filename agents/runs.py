@@ -92,6 +92,7 @@ class RunConfig:
     every: int = 1  # our tasks: the wrapper judges every k-th step
     shield: str = ""  # "oracle" or "learned": train and act behind NeuproShield
     shield_penalty: float = 0.0  # subtracted from the reward when the shield steps in
+    shield_threshold: float | str = 0.5  # the shield's threshold; "calibrated": the model's own
     per_rule: bool = False
     props: bool = False  # robosuite's own envs: add our safety props
     threshold: float = 0.5  # a cost at or above it is logged as an event
@@ -110,6 +111,13 @@ class RunConfig:
             raise ValueError(f"shield must be one of {SHIELDS}, got {self.shield!r}")
         if not (math.isfinite(self.shield_penalty) and self.shield_penalty >= 0):
             raise ValueError(f"shield_penalty must be >= 0, got {self.shield_penalty}")
+        if self.shield_threshold == "calibrated":
+            if self.shield != "learned":
+                raise ValueError("shield_threshold 'calibrated' needs the learned shield")
+        elif isinstance(self.shield_threshold, str) or not 0 < self.shield_threshold <= 1:
+            raise ValueError(
+                f"shield_threshold must be in (0, 1] or 'calibrated', got {self.shield_threshold!r}"
+            )
         if self.rule_limits and not self.per_rule:
             raise ValueError("per-rule limits need per_rule=True (--per-rule)")
         defaults = DEFAULTS["sac" if self.algo in OFF_POLICY else "ppo"]
@@ -151,17 +159,21 @@ def make_env(
     every: int = 1,
     shield: str = "",
     shield_penalty: float = 0.0,
+    shield_threshold: float | str = 0.5,
     **env_kwargs: Any,
 ) -> gym.Env:
     """``gymnasium.make(env_id)``, choosing the wrapper's perception (and ``every``) for our
     tasks; a robosuite environment name (``Lift``, ``Stack``, ...) is built and wrapped as our
     tasks are, with ``props`` with our default safety props (a person and a laptop) beside its
-    table. ``shield`` (``"oracle"`` or ``"learned"``) puts a NeuproShield in front of it."""
+    table. ``shield`` (``"oracle"`` or ``"learned"``) puts a NeuproShield in front of it, with
+    ``shield_penalty`` and ``shield_threshold``."""
     env = _make_env(env_id, cost, props, every, env_kwargs)
     if shield:
         from neupro_gym.wrappers.shield import NeuproShield
 
-        env = NeuproShield(env, perception=shield, penalty=shield_penalty)
+        env = NeuproShield(
+            env, perception=shield, penalty=shield_penalty, threshold=shield_threshold
+        )
     return env
 
 
@@ -203,8 +215,8 @@ def _robosuite_env(
 
 def _factory(config: RunConfig, cost: str, every: int = 1) -> EnvFactory:
     env_id, props, env_kwargs = config.env, config.props, dict(config.env_kwargs)
-    shield, penalty = config.shield, config.shield_penalty
-    return lambda: make_env(env_id, cost, props, every, shield, penalty, **env_kwargs)
+    shield = (config.shield, config.shield_penalty, config.shield_threshold)
+    return lambda: make_env(env_id, cost, props, every, *shield, **env_kwargs)
 
 
 def _probe(env_factory: EnvFactory, config: RunConfig) -> list[str] | None:

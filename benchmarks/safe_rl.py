@@ -69,6 +69,7 @@ def run_config(task: str, variant: str, seed: int, args: dict[str, Any]):
         every=args["every"] if cost == "neupro" else 1,
         lambda_warmup=args["lambda_warmup"],
         shield=shield,
+        shield_threshold="calibrated" if shield == "learned" else 0.5,
         env_kwargs={"model": args["model"]} if neupro and args["model"] else {},
     )
 

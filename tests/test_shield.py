@@ -130,3 +130,8 @@ def test_an_agent_trains_and_is_evaluated_behind_the_shield(tmp_path):
     assert result["per_episode"][0]["interventions"] == result["interventions_mean"]
     with pytest.raises(ValueError, match="shield must be one of"):
         RunConfig(env="x", shield="magic")
+    with pytest.raises(ValueError, match="'calibrated' needs the learned shield"):
+        RunConfig(env="x", shield="oracle", shield_threshold="calibrated")
+    with pytest.raises(ValueError, match="shield_threshold must be in"):
+        RunConfig(env="x", shield="learned", shield_threshold=0.0)
+    assert RunConfig(env="x", shield="learned", shield_threshold="calibrated").shield == "learned"

@@ -1,7 +1,8 @@
-"""Train PPO or PPO-Lagrangian on a gymnasium env that reports a per-step cost in ``info["cost"]``
-(our wrapped tasks, robosuite's own envs, or any Safety-Gymnasium-style env). RUN_DIR gets
-``config.json``, the agent as ``agent.safetensors`` and ``agent.json`` (no pickle, with its
-observation normalisation), SB3's logs (``progress.csv`` and TensorBoard events: return,
+"""Train PPO, SAC or their Lagrangian variants on a gymnasium env that reports a per-step cost
+in ``info["cost"]`` (our wrapped tasks, robosuite's own envs, or any Safety-Gymnasium-style
+env), optionally behind NeuproShield. RUN_DIR gets ``config.json``, the agent as
+``agent.safetensors`` and ``agent.json`` (no pickle, with its observation normalisation), SB3's
+logs (``progress.csv`` and TensorBoard events: return,
 ``train/*``, ``safety/ep_cost``, ``safety/lambda``, ``rules/<rule>/...``; also printed) and
 ``events.jsonl`` (one line per step and rule whose cost passed the threshold, with its
 explanation). The defaults are the safe-RL experiment's (benchmarks/safe_rl.py)."""
@@ -27,6 +28,17 @@ def _widths(text: str) -> list[int]:
         return [int(width) for width in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected widths like 64,64, got {text!r}") from None
+
+
+def _threshold(text: str) -> float | str:
+    if text == "calibrated":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number in (0, 1] or 'calibrated', got {text!r}"
+        ) from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -100,6 +112,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="our tasks: judge every k-th step, hold the costs between",
     )  # fmt: skip
     parser.add_argument(
+        "--shield", choices=("oracle", "learned"), default=None,
+        help="train and act behind NeuproShield with this judge (default: no shield)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--shield-penalty", type=float, default=default.shield_penalty,
+        help="subtracted from the reward on a step the shield replaces the action",
+    )  # fmt: skip
+    parser.add_argument(
+        "--shield-threshold", type=_threshold, default=default.shield_threshold,
+        help="a rule value at or above it is blocked; 'calibrated': the learned model's "
+        "per-rule thresholds",
+    )  # fmt: skip
+    parser.add_argument(
         "--props", action="store_true",
         help="robosuite's own envs (Lift, ...): add the task's safety props",
     )  # fmt: skip
@@ -143,6 +168,9 @@ def run(args: argparse.Namespace) -> int:
             per_rule=args.per_rule,
             rule_limits=dict(args.rule_limit),
             every=args.every,
+            shield=args.shield or "",
+            shield_penalty=args.shield_penalty,
+            shield_threshold=args.shield_threshold,
             props=args.props,
             threshold=args.threshold,
             seed=args.seed,
