@@ -13,20 +13,25 @@ rules; one that perceives a predicate the model lacks is refused by name, and a 
 >>> from neupro_gym.rules import rule_path
 >>> model = NeuproModel(load_program(rule_path("sim_reason.pl")))  # doctest: +SKIP
 >>> save(model, "models/mine", metrics={"accuracy": 0.98})  # doctest: +SKIP
->>> load("models/mine").spec.cameras  # doctest: +SKIP
+>>> read_checkpoint("models/mine").spec.cameras  # doctest: +SKIP
 ('agentview', 'frontview')
+
+:meth:`NeuproModel.load <neupro_gym.perception.model.NeuproModel.load>` builds the model from a
+:class:`Checkpoint`; this module never imports the model.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import torch
 
 from neupro_gym.logic import Program, ProgramError, parse_program
-from neupro_gym.perception.crops import CROP_SIZE
 from neupro_gym.perception.detector import SegmentationDetector
 from neupro_gym.perception.features import FEATURE_VERSION, FeatureSpec
 
@@ -268,19 +273,51 @@ def load_detector(
     return DETECTORS[recorded](class_map)
 
 
-def load(
+@dataclass(frozen=True)
+class Checkpoint:
+    """A checkpoint folder read and checked: its sidecar (``meta``), the ``program`` to judge,
+    the feature ``spec``, the ``detector`` and the weights (``tensors``), for
+    :meth:`NeuproModel.load <neupro_gym.perception.model.NeuproModel.load>` to build on."""
+
+    root: Path
+    meta: dict
+    program: Program
+    spec: FeatureSpec
+    detector: Any
+    tensors: dict[str, torch.Tensor]
+
+    def head_weights(self, expected: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The weights of heads whose state dict is ``expected``. Heads of predicates the
+        program does not perceive are left out; a missing tensor, an unknown one or one of
+        another shape is a :class:`CheckpointError` naming it."""
+        tensors = self.tensors
+        unused = tuple(
+            f"heads.{p}." for p in self.meta["perceived"] if p not in self.program.perceived
+        )
+        wrong = sorted(
+            k
+            for k in expected.keys() | tensors.keys()
+            if (k not in expected and not k.startswith(unused))
+            or (k in expected and (k not in tensors or tensors[k].shape != expected[k].shape))
+        )
+        if wrong:
+            raise CheckpointError(
+                f"{self.root / WEIGHTS}: tensors do not fit the model: {', '.join(wrong[:6])}"
+            )
+        return {k: tensors[k] for k in expected}
+
+
+def read_checkpoint(
     folder: str | Path = "default",
     program: Program | None = None,
     detector: str | None = None,
     detector_path: str | Path | None = None,
-):
-    """The :class:`~neupro_gym.perception.model.NeuproModel` saved in ``folder``; ``detector``
-    (a name) refuses a checkpoint trained with another, ``detector_path`` moves its
-    Grounding DINO folder."""
+) -> Checkpoint:
+    """The checkpoint in ``folder`` (``"default"``: the shipped one), to judge ``program``
+    (default: its own); ``detector`` (a name) refuses a checkpoint trained with another,
+    ``detector_path`` moves its Grounding DINO folder."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
-
-    from neupro_gym.perception.model import NeuproModel
 
     root = resolve(folder)
     meta = read_sidecar(root)
@@ -298,18 +335,7 @@ def load(
             f"{where}: its heads read features of version {spec.version}; this neupro-gym "
             f"computes version {FEATURE_VERSION} (retrain the model with this version)"
         )
-    model = NeuproModel(
-        program,
-        load_detector(meta, program, where, detector, detector_path),
-        spec=spec,
-        hidden=int(meta["heads"]["hidden"]),
-        layers=int(meta["heads"]["layers"]),
-        relational=bool(meta["heads"].get("relational", True)),
-        rgb=bool(meta["heads"].get("rgb", False)),
-        crop=int(meta["heads"].get("crop", CROP_SIZE)),
-        gamma=meta.get("temperature"),
-        softor=meta.get("softor", "smooth"),  # sidecars from before the option: the smooth or
-    )
+    found = load_detector(meta, program, where, detector, detector_path)
     path = root / WEIGHTS
     if not path.is_file():
         raise CheckpointError(f"{path}: no such file (the weights of {where})")
@@ -317,17 +343,4 @@ def load(
         tensors = load_file(str(path))
     except (SafetensorError, OSError, ValueError) as error:
         raise CheckpointError(f"{path}: corrupt or truncated weights ({error})") from None
-    expected = model.heads.state_dict()
-    unused = {f"heads.{p}." for p in meta["perceived"]} - {f"heads.{p}." for p in program.perceived}
-    wrong = sorted(
-        k
-        for k in expected.keys() | tensors.keys()
-        if (k not in expected and not k.startswith(tuple(unused)))
-        or (k in expected and (k not in tensors or tensors[k].shape != expected[k].shape))
-    )
-    if wrong:
-        raise CheckpointError(f"{path}: tensors do not fit the model: {', '.join(wrong[:6])}")
-    model.heads.load_state_dict({k: tensors[k] for k in expected})
-    model.metadata = meta
-    model.eval()
-    return model
+    return Checkpoint(root, meta, program, spec, found, tensors)

@@ -26,6 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from neupro_gym.logic import Program
+from neupro_gym.perception import checkpoint
 from neupro_gym.perception.crops import CROP_SIZE, CropEncoder, object_crops
 from neupro_gym.perception.detector import Detection, Detector, SegmentationDetector
 from neupro_gym.perception.features import FeatureSpec, geometry, pair_features
@@ -219,9 +220,7 @@ class NeuproModel(nn.Module):
     def save(self, folder: str | Path, **record) -> Path:
         """Write ``model.safetensors`` and ``model.json`` into ``folder``; ``record`` (for
         example ``training=...``, ``metrics=...``) goes into the JSON sidecar."""
-        from neupro_gym.perception.checkpoint import save
-
-        return save(self, folder, **record)
+        return checkpoint.save(self, folder, **record)
 
     @classmethod
     def load(
@@ -236,6 +235,21 @@ class NeuproModel(nn.Module):
         that perceives a predicate the model has no head for is refused by name; with
         ``detector`` (a name), refuse one trained with another detector; ``detector_path``
         moves a Grounding DINO detector's model folder."""
-        from neupro_gym.perception.checkpoint import load
-
-        return load(folder, program, detector, detector_path)
+        saved = checkpoint.read_checkpoint(folder, program, detector, detector_path)
+        heads = saved.meta["heads"]
+        model = cls(
+            saved.program,
+            saved.detector,
+            spec=saved.spec,
+            hidden=int(heads["hidden"]),
+            layers=int(heads["layers"]),
+            relational=bool(heads.get("relational", True)),
+            rgb=bool(heads.get("rgb", False)),
+            crop=int(heads.get("crop", CROP_SIZE)),
+            gamma=saved.meta.get("temperature"),
+            softor=saved.meta.get("softor", "smooth"),  # older sidecars: the smooth or
+        )
+        model.heads.load_state_dict(saved.head_weights(model.heads.state_dict()))
+        model.metadata = saved.meta
+        model.eval()
+        return model
