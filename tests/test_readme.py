@@ -1,6 +1,5 @@
 """The README's quickstart runs as written: its Python blocks in order, its rule file through lint
 and the wrapper, its commands at smoke size (a small budget and one evaluation episode added)."""
-# ruff: noqa: S102  (exec runs the README's own code)
 
 import re
 import shlex
