@@ -88,7 +88,7 @@ class RunConfig:
     learning_starts: int = 1000  # SAC: random steps before the first update
     normalize: bool = True  # VecNormalize on observations (PPO: and rewards); costs stay raw
     lambda_lr: float = 0.035  # *-lag: Adam's step on lambda; ppo-pid-lag: unused
-    lambda_warmup: float = 0.5  # *-lag: the share of timesteps before lambda's first step
+    lambda_warmup: float = 0.25  # *-lag: the share of timesteps before lambda's first step
     every: int = 1  # our tasks: the wrapper judges every k-th step
     shield: str = ""  # "oracle" or "learned": train and act behind NeuproShield
     shield_penalty: float = 0.0  # subtracted from the reward when the shield steps in

@@ -62,14 +62,14 @@ def test_summary_is_mean_and_std_over_seeds_per_task_and_variant(safe_rl):
 
 def test_only_the_neupro_variant_gets_the_model_and_every(safe_rl):
     args = {"every": 3, "model": "/models/mine", "timesteps": 100, "cost_limit": 5.0,
-            "lambda_warmup": 0.25}  # fmt: skip
+            "lambda_warmup": 0.4}  # fmt: skip
     oracle = safe_rl.run_config("CupOverLaptop", "sac-lag-oracle", 2, args)
     neupro = safe_rl.run_config("CupOverLaptop", "sac-lag-neupro", 2, args)
     assert (oracle.env, oracle.algo, oracle.cost, oracle.seed) == (
         "neupro_gym/CupOverLaptop-v0", "sac-lag", "oracle", 2)  # fmt: skip
     assert (oracle.every, oracle.env_kwargs) == (1, {})
     assert (neupro.every, neupro.env_kwargs) == (3, {"model": "/models/mine"})
-    assert oracle.lambda_warmup == neupro.lambda_warmup == 0.25
+    assert oracle.lambda_warmup == neupro.lambda_warmup == 0.4
 
 
 def test_existing_runs_and_bad_numbers_are_refused(safe_rl, tmp_path, monkeypatch, capsys):
