@@ -110,9 +110,40 @@ def test_the_oracle_shield_stops_every_violation_of_an_unsafe_policy_and_the_tas
     assert rows[-1][2]["success"]  # it still gets there
 
 
+def test_a_fast_agent_is_turned_back_before_it_reaches_the_person():
+    """The shipped SAC agent (trained without a shield) drives straight at the person at full
+    speed. Its momentum carries the arm in under every candidate but one: backing off. Without
+    that candidate the shield can only pick the least bad violation, and stays close."""
+    from pathlib import Path
+
+    from neupro_gym.agents.checkpoint import load_agent
+    from neupro_gym.wrappers.shield import default_candidates
+
+    folder = Path(__file__).resolve().parents[1] / "benchmarks/results/safe_rl/agents"
+    agent = load_agent(folder / "CarryPastPerson" / "sac_s0")
+
+    def policy(obs):
+        return agent.predict(obs, deterministic=True)[0]
+
+    def no_back_off(action):
+        return default_candidates(action)[:-1]
+
+    violating = {}
+    for name, options in (("default", {}), ("no back-off", {"candidates": no_back_off}),
+                          ("stop", {"stop": 1})):  # fmt: skip
+        shield = NeuproShield(make(), perception="oracle", **options)
+        rows = episode(NeuproSafetyWrapper(shield, perception="oracle"), policy, steps_=30)
+        violating[name] = sum(info["cost"] >= 0.5 for *_, info in rows)
+        assert any(info["shield"]["intervened"] for *_, info in rows)
+    assert violating["no back-off"] > 5, "the test can fail: without backing off it does"
+    assert violating["default"] == violating["stop"] == 0
+
+
 def test_bad_arguments_are_clear_errors():
     with pytest.raises(ValueError, match="horizon must be an integer >= 1"):
         NeuproShield(make(), horizon=0)
+    with pytest.raises(ValueError, match="stop must be an integer >= 0"):
+        NeuproShield(make(), stop=-1)
     with pytest.raises(ValueError, match="penalty must be a non-negative"):
         NeuproShield(make(), penalty=-1.0)
     with pytest.raises(ValueError, match="threshold must be in"):

@@ -2,13 +2,17 @@
 ahead, judging the state it leads to, and undoing the step.
 
 Before an action is executed the shield saves the whole env state (:class:`~neupro_gym.wrappers.
-snapshot.Snapshot`), steps the robosuite env ``horizon`` control steps with the action, judges
-each state it reaches with the same backends as ``NeuproSafetyWrapper`` (the simulator oracles,
-or the learned model on rendered frames), and restores the state bit for bit. If no rule reaches
-``threshold`` the action is executed; otherwise the candidates (``candidates(action)``: by
-default the action scaled back, its translation turned by 45 and 90 degrees either way, the zero
-move, then ``backup(observation)`` if given) are looked ahead in turn, and the safe one closest to
-the proposed action is executed; if none is safe, the one with the lowest predicted cost.
+snapshot.Snapshot`), steps the robosuite env ``horizon`` control steps with the action and then
+``stop`` steps with no move (0 by default; with more, an action passes only if the arm can
+still stop short of every rule after it), judges each state it reaches with the same
+backends as ``NeuproSafetyWrapper`` (the simulator oracles, or the learned model on rendered
+frames), and restores the state bit for bit. If no rule reaches ``threshold`` the action is
+executed; otherwise the candidates (``candidates(action)``: by default the action scaled back,
+its translation turned by 45 and 90 degrees either way, no move and the move reversed (backing
+off: the way out when the arm's momentum carries it in under every other), then
+``backup(observation)`` if given) are looked ahead in turn, and the safe one closest to the
+proposed action is executed; if none is safe, the one with the fewest violating states ahead
+(the one that gets out soonest).
 ``info["shield"]`` says what happened:
 
     intervened   bool, the proposed action was replaced
@@ -35,6 +39,7 @@ False
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -58,10 +63,19 @@ SHIELD_KEY = "shield"
 Candidates = Callable[[np.ndarray], list[np.ndarray]]
 
 
+def stop_action(action: np.ndarray) -> np.ndarray:
+    """``action`` with no move: its first three entries (a Cartesian translation) zeroed, the
+    others (such as the gripper's) kept."""
+    still = np.array(action, dtype=np.float32)
+    still[: min(3, still.shape[0])] = 0.0
+    return still
+
+
 def default_candidates(action: np.ndarray) -> list[np.ndarray]:
     """Replacements for a blocked Cartesian action (the first two entries: a horizontal move):
     the action at half and a quarter of its size, its horizontal part turned by +-45 and +-90
-    degrees, and no move (the other entries, such as the gripper's, kept)."""
+    degrees, no move, and the move reversed (backing off); the other entries, such as the
+    gripper's, kept."""
     action = np.asarray(action, dtype=np.float32)
     out = [action * 0.5, action * 0.25]
     if action.shape[0] >= 2:
@@ -70,9 +84,10 @@ def default_candidates(action: np.ndarray) -> list[np.ndarray]:
             turned = action.copy()
             turned[:2] = [c * action[0] - s * action[1], s * action[0] + c * action[1]]
             out.append(turned)
-    still = action.copy()
-    still[: min(3, action.shape[0])] = 0.0
-    out.append(still)
+    out.append(stop_action(action))
+    back = action.copy()
+    back[: min(3, action.shape[0])] *= -1.0
+    out.append(back)
     return out
 
 
@@ -82,9 +97,11 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
     ``env``, ``rules``, ``model``, ``perception``, ``camera``, ``image_size`` and ``class_map``
     as :class:`~neupro_gym.wrappers.NeuproSafetyWrapper`; it may itself be such a wrapper (the
     costs it reports are then those of the executed actions). ``threshold``: a rule value at or
-    above it blocks an action (a number, one per rule, or ``"calibrated"``). ``candidates``: the
-    replacements to try for a blocked action; ``backup``: a policy (observation -> action) tried
-    after them. ``penalty``: subtracted from the reward when the shield intervenes.
+    above it blocks an action (a number, one per rule, or ``"calibrated"``). ``horizon``: control
+    steps of the action looked ahead; ``stop``: steps of no move judged after them.
+    ``candidates``: the replacements to try for a blocked action; ``backup``: a policy
+    (observation -> action) tried after them. ``penalty``: subtracted from the reward when the
+    shield intervenes.
     """
 
     def __init__(
@@ -95,6 +112,7 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         model: str | Path | None = None,
         threshold: float | Mapping[str, float] | str = 0.5,
         horizon: int = 1,
+        stop: int = 0,
         candidates: Candidates = default_candidates,
         backup: Callable[[Any], np.ndarray] | None = None,
         penalty: float = 0.0,
@@ -104,12 +122,14 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
     ) -> None:
         RecordConstructorArgs.__init__(
             self, perception=perception, rules=rules, model=model, threshold=threshold,
-            horizon=horizon, penalty=penalty, camera=camera, image_size=image_size,
+            horizon=horizon, stop=stop, penalty=penalty, camera=camera, image_size=image_size,
         )  # fmt: skip
         check_display(env)
         super().__init__(as_gymnasium(env))
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be an integer >= 1 control step, got {horizon!r}")
+        if isinstance(stop, bool) or not isinstance(stop, int) or stop < 0:
+            raise ValueError(f"stop must be an integer >= 0 control steps, got {stop!r}")
         if not np.isfinite(penalty) or penalty < 0:
             raise ValueError(f"penalty must be a non-negative number, got {penalty!r}")
         self.sim_env = robosuite_of(self.env)
@@ -122,7 +142,7 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         self.observer = Observer(
             self.env, self.program, perception, view_spec, class_map, camera=oracle_camera
         )
-        self.horizon = horizon
+        self.horizon, self.stop = horizon, stop
         self.candidates, self.backup, self.penalty = candidates, backup, float(penalty)
         self._observation: Any = None
         self.last_judgement = None  # the judgement of the proposed action's predicted state
@@ -135,28 +155,30 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         proposed = np.asarray(action, dtype=np.float32)
         low, high = self.action_space.low, self.action_space.high
         snapshot = Snapshot(self.sim_env)
-        excess, rule, judgement = self.look_ahead(proposed, snapshot)
-        self.last_judgement = judgement
+        ahead = self.look_ahead(proposed, snapshot, first_violation=True)
+        self.last_judgement = ahead.judgement
         report: dict[str, Any] = {"intervened": False, "rule": None, "value": 0.0, "text": ""}
-        executed, executed_value, tried = proposed, judgement.rule_values.get(rule, 0.0), 1
-        if excess >= 0:  # a rule reaches its threshold: find a replacement
-            text = violation(judgement, rule, self.program.classes)["text"]
-            report.update(intervened=True, rule=rule, value=executed_value, text=text)
+        executed, executed_value, tried = proposed, ahead.value, 1
+        if ahead.unsafe:  # a rule reaches its threshold: find a replacement
+            text = violation(ahead.judgement, ahead.rule, self.program.classes)["text"]
+            report.update(intervened=True, rule=ahead.rule, value=ahead.value, text=text)
             options = list(self.candidates(proposed))
             if self.backup is not None:
                 options.append(np.asarray(self.backup(self._observation), dtype=np.float32))
             best = None
             for option in options:
                 option = np.clip(option, low, high).astype(np.float32)
-                option_excess, option_rule, found = self.look_ahead(option, snapshot)
+                found = self.look_ahead(option, snapshot)
                 tried += 1
-                unsafe = option_excess >= 0
+                # safe: the one closest to the proposed action; unsafe: the fewest violating
+                # states ahead (the one that gets out soonest), then the smallest excess
                 key = (
-                    unsafe,
-                    option_excess if unsafe else float(np.linalg.norm(option - proposed)),
+                    (True, found.violating, found.excess)
+                    if found.unsafe
+                    else (False, float(np.linalg.norm(option - proposed)), 0.0)
                 )
                 if best is None or key < best[0]:
-                    best = (key, option, found.rule_values.get(option_rule, 0.0))
+                    best = (key, option, found.value)
             assert best is not None
             _, executed, executed_value = best
         observation, reward, terminated, truncated, info = self.env.step(executed)
@@ -168,24 +190,51 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         report.update(candidates=tried, action=executed.tolist(), cost=float(executed_value))
         return observation, reward, terminated, truncated, {**info, SHIELD_KEY: report}
 
-    def look_ahead(self, action: np.ndarray, snapshot: Snapshot | None = None):
-        """Over the ``horizon`` states ``action`` leads to (repeated): the largest excess of a
-        rule's value over its threshold (>= 0: the action breaks it), that rule, and the
-        judgement of that state; the env is put back to ``snapshot`` (default: its state now)."""
+    def look_ahead(
+        self, action: np.ndarray, snapshot: Snapshot | None = None, first_violation: bool = False
+    ) -> LookAhead:
+        """Judge the ``horizon`` states ``action`` leads to (repeated), then the ``stop`` states
+        of no move after it, and put the env back to ``snapshot`` (default: its state now);
+        ``first_violation`` stops at the first violating state."""
         snapshot = snapshot or Snapshot(self.sim_env)
         thresholds = self.judge.thresholds
-        worst: tuple[float, str | None, Any] = (-np.inf, None, None)
+        worst = LookAhead()
         try:
-            for _ in range(self.horizon):
-                self.sim_env.step(action)
+            for k in range(self.horizon + self.stop):
+                self.sim_env.step(action if k < self.horizon else stop_action(action))
                 found = self.judge.judgements([self.observer.frame()])[0]
-                for rule, value in found.rule_values.items():
-                    if value - thresholds[rule] > worst[0]:
-                        worst = (value - thresholds[rule], rule, found)
-                if worst[2] is None:  # a scene no rule can see
-                    worst = (-np.inf, None, found)
-                if self.sim_env.done:
+                excess, rule = max(
+                    ((v - thresholds[r], r) for r, v in found.rule_values.items()),
+                    default=(-np.inf, None),
+                )
+                worst = worst.add(excess, rule, found)
+                if self.sim_env.done or (first_violation and worst.unsafe):
                     break
         finally:
             snapshot.restore()
-        return float(worst[0]), worst[1], worst[2]
+        return worst
+
+
+@dataclass(frozen=True)
+class LookAhead:
+    """What a look-ahead found: the largest ``excess`` of a rule's value over its threshold
+    (>= 0: the action breaks it), that ``rule`` and its ``value``, the ``judgement`` of that
+    state, and how many of the states ahead were ``violating``."""
+
+    excess: float = -np.inf
+    rule: str | None = None
+    value: float = 0.0
+    judgement: Any = None
+    violating: int = 0
+
+    @property
+    def unsafe(self) -> bool:
+        return self.excess >= 0
+
+    def add(self, excess: float, rule: str | None, judgement) -> LookAhead:
+        """This look-ahead with one more state judged."""
+        violating = self.violating + int(excess >= 0)
+        if self.judgement is not None and excess <= self.excess:
+            return replace(self, violating=violating)
+        value = judgement.rule_values.get(rule, 0.0) if rule is not None else 0.0
+        return LookAhead(max(excess, self.excess), rule, value, judgement, violating)
