@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -365,9 +365,14 @@ def evaluate(
     seed: int | None = None,
     env_factory: EnvFactory | None = None,
     video: str | Path | None = None,
+    shield: str | None = None,
 ) -> dict[str, Any]:
     """Run the greedy policy for ``episodes`` episodes with the oracle cost judged on every
     step (whatever cost it trained on); write and return the result.
+
+    ``shield`` puts the agent behind another shield than the one it trained with (``""``: none,
+    ``"oracle"``, or ``"learned"`` on the model's calibrated thresholds); the result then goes to
+    ``evaluation-shield-<kind>.json`` beside the run's own ``evaluation.json``.
 
     ``success_rate`` counts episodes that end at the goal (``info["success"]`` on the last
     step), ``reached_rate`` those that reach it at any step; ``rules`` gives each rule that can
@@ -378,6 +383,11 @@ def evaluate(
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     config, agent = load_run(run_dir)
+    output = EVALUATION
+    if shield is not None:
+        threshold = "calibrated" if shield == "learned" else 0.5
+        config = replace(config, shield=shield, shield_penalty=0.0, shield_threshold=threshold)
+        output = f"evaluation-shield-{shield or 'none'}.json"
     seed = config.seed + 1000 if seed is None else seed
     env = (env_factory or _factory(config, "oracle"))()
     rows: list[dict[str, Any]] = []
@@ -428,6 +438,7 @@ def evaluate(
     result = {
         "episodes": episodes,
         "seed": seed,
+        "shield": config.shield,
         "return_mean": _mean(rows, "return"),
         "return_std": float(np.std([row["return"] for row in rows])),
         "success_rate": _mean(rows, "success"),
@@ -446,7 +457,7 @@ def evaluate(
         },
         "per_episode": rows,
     }
-    (Path(run_dir) / EVALUATION).write_text(json.dumps(result, indent=2))
+    (Path(run_dir) / output).write_text(json.dumps(result, indent=2))
     return result
 
 

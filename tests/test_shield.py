@@ -166,3 +166,21 @@ def test_an_agent_trains_and_is_evaluated_behind_the_shield(tmp_path):
     with pytest.raises(ValueError, match="shield_threshold must be in"):
         RunConfig(env="x", shield="learned", shield_threshold=0.0)
     assert RunConfig(env="x", shield="learned", shield_threshold="calibrated").shield == "learned"
+
+
+def test_an_agent_trained_without_a_shield_is_evaluated_behind_one(tmp_path, capsys):
+    import json
+    import shutil
+    from pathlib import Path
+
+    from neupro_gym.cli import main
+
+    shipped = Path(__file__).resolve().parents[1] / "benchmarks/results/safe_rl/agents"
+    run = shutil.copytree(shipped / "CarryPastPerson" / "sac_s0", tmp_path / "sac_s0")
+    command = ["evaluate-agent", str(run), "--episodes", "1"]
+    assert main([*command, "--shield", "oracle"]) == 0
+    assert "interventions per episode" in capsys.readouterr().out
+    behind = json.loads((run / "evaluation-shield-oracle.json").read_text())
+    own = json.loads((shipped / "CarryPastPerson" / "sac_s0" / "evaluation.json").read_text())
+    assert behind["shield"] == "oracle" and behind["interventions_mean"] > 0
+    assert behind["ep_cost_mean"] == 0 < own["ep_cost_mean"], "the shield stops what SAC breaks"
