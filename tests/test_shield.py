@@ -112,8 +112,9 @@ def test_the_oracle_shield_stops_every_violation_of_an_unsafe_policy_and_the_tas
 
 def test_a_fast_agent_is_turned_back_before_it_reaches_the_person():
     """The shipped SAC agent (trained without a shield) drives straight at the person at full
-    speed. Its momentum carries the arm in under every candidate but one: backing off. Without
-    that candidate the shield can only pick the least bad violation, and stays close."""
+    speed, and its momentum carries the arm in under most candidates. Judging only the next
+    state and without backing off among the candidates, the shield can only pick among
+    violations, and stays close."""
     from pathlib import Path
 
     from neupro_gym.agents.checkpoint import load_agent
@@ -128,15 +129,38 @@ def test_a_fast_agent_is_turned_back_before_it_reaches_the_person():
     def no_back_off(action):
         return default_candidates(action)[:-1]
 
+    variants = {
+        "default": {},
+        "stop": {"stop": 1},
+        "next state only": {"candidates": no_back_off, "escape": 1},
+    }
     violating = {}
-    for name, options in (("default", {}), ("no back-off", {"candidates": no_back_off}),
-                          ("stop", {"stop": 1})):  # fmt: skip
+    for name, options in variants.items():
         shield = NeuproShield(make(), perception="oracle", **options)
         rows = episode(NeuproSafetyWrapper(shield, perception="oracle"), policy, steps_=30)
         violating[name] = sum(info["cost"] >= 0.5 for *_, info in rows)
         assert any(info["shield"]["intervened"] for *_, info in rows)
-    assert violating["no back-off"] > 5, "the test can fail: without backing off it does"
+    assert violating["next state only"] > 5, "the test can fail: a shield looking one state ahead"
     assert violating["default"] == violating["stop"] == 0
+
+
+def test_a_shield_started_inside_a_violation_finds_the_way_out():
+    raw = make()
+    shield = NeuproShield(raw, perception="oracle")
+    env = NeuproSafetyWrapper(shield, perception="oracle")
+    obs, _ = env.reset(seed=0)
+    policy = make_policy("scripted-unsafe", raw, seed=0)
+    for _ in range(60):  # straight at the person with the shield bypassed, until close
+        obs, *_, info = shield.env.step(policy(obs))
+        if env.judge.judgements([env.observer.frame()])[0].rule_values["close"] >= 0.5:
+            break
+    else:
+        pytest.fail("the scripted path never came close to the person")
+    violating = []
+    for _ in range(10):  # the policy keeps pushing in; every candidate is unsafe at first
+        obs, *_, info = env.step(policy(obs))
+        violating.append(info["cost"] >= 0.5)
+    assert sum(violating) <= 2 and not any(violating[2:]), violating
 
 
 def test_bad_arguments_are_clear_errors():
@@ -144,6 +168,8 @@ def test_bad_arguments_are_clear_errors():
         NeuproShield(make(), horizon=0)
     with pytest.raises(ValueError, match="stop must be an integer >= 0"):
         NeuproShield(make(), stop=-1)
+    with pytest.raises(ValueError, match="escape must be an integer >= 1"):
+        NeuproShield(make(), escape=0)
     with pytest.raises(ValueError, match="penalty must be a non-negative"):
         NeuproShield(make(), penalty=-1.0)
     with pytest.raises(ValueError, match="threshold must be in"):

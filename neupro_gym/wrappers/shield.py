@@ -11,8 +11,8 @@ executed; otherwise the candidates (``candidates(action)``: by default the actio
 its translation turned by 45 and 90 degrees either way, no move and the move reversed (backing
 off: the way out when the arm's momentum carries it in under every other), then
 ``backup(observation)`` if given) are looked ahead in turn, and the safe one closest to the
-proposed action is executed; if none is safe, the one with the fewest violating states ahead
-(the one that gets out soonest).
+proposed action is executed; if none is safe, each is looked ahead again ``escape`` steps kept
+up, and the one with the fewest violating states is executed (the one that gets out soonest).
 ``info["shield"]`` says what happened:
 
     intervened   bool, the proposed action was replaced
@@ -98,7 +98,8 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
     as :class:`~neupro_gym.wrappers.NeuproSafetyWrapper`; it may itself be such a wrapper (the
     costs it reports are then those of the executed actions). ``threshold``: a rule value at or
     above it blocks an action (a number, one per rule, or ``"calibrated"``). ``horizon``: control
-    steps of the action looked ahead; ``stop``: steps of no move judged after them.
+    steps of the action looked ahead; ``stop``: steps of no move judged after them; ``escape``:
+    steps each candidate is kept up when none is safe, to find the way out.
     ``candidates``: the replacements to try for a blocked action; ``backup``: a policy
     (observation -> action) tried after them. ``penalty``: subtracted from the reward when the
     shield intervenes.
@@ -113,6 +114,7 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         threshold: float | Mapping[str, float] | str = 0.5,
         horizon: int = 1,
         stop: int = 0,
+        escape: int = 4,
         candidates: Candidates = default_candidates,
         backup: Callable[[Any], np.ndarray] | None = None,
         penalty: float = 0.0,
@@ -122,7 +124,8 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
     ) -> None:
         RecordConstructorArgs.__init__(
             self, perception=perception, rules=rules, model=model, threshold=threshold,
-            horizon=horizon, stop=stop, penalty=penalty, camera=camera, image_size=image_size,
+            horizon=horizon, stop=stop, escape=escape, penalty=penalty, camera=camera,
+            image_size=image_size,
         )  # fmt: skip
         check_display(env)
         super().__init__(as_gymnasium(env))
@@ -130,6 +133,8 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
             raise ValueError(f"horizon must be an integer >= 1 control step, got {horizon!r}")
         if isinstance(stop, bool) or not isinstance(stop, int) or stop < 0:
             raise ValueError(f"stop must be an integer >= 0 control steps, got {stop!r}")
+        if isinstance(escape, bool) or not isinstance(escape, int) or escape < 1:
+            raise ValueError(f"escape must be an integer >= 1 control step, got {escape!r}")
         if not np.isfinite(penalty) or penalty < 0:
             raise ValueError(f"penalty must be a non-negative number, got {penalty!r}")
         self.sim_env = robosuite_of(self.env)
@@ -142,7 +147,7 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         self.observer = Observer(
             self.env, self.program, perception, view_spec, class_map, camera=oracle_camera
         )
-        self.horizon, self.stop = horizon, stop
+        self.horizon, self.stop, self.escape = horizon, stop, escape
         self.candidates, self.backup, self.penalty = candidates, backup, float(penalty)
         self._observation: Any = None
         self.last_judgement = None  # the judgement of the proposed action's predicted state
@@ -165,20 +170,21 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
             options = list(self.candidates(proposed))
             if self.backup is not None:
                 options.append(np.asarray(self.backup(self._observation), dtype=np.float32))
+            options = [np.clip(o, low, high).astype(np.float32) for o in options]
             best = None
-            for option in options:
-                option = np.clip(option, low, high).astype(np.float32)
+            for option in options:  # the safe one closest to the proposed action
                 found = self.look_ahead(option, snapshot)
                 tried += 1
-                # safe: the one closest to the proposed action; unsafe: the fewest violating
-                # states ahead (the one that gets out soonest), then the smallest excess
-                key = (
-                    (True, found.violating, found.excess)
-                    if found.unsafe
-                    else (False, float(np.linalg.norm(option - proposed)), 0.0)
-                )
-                if best is None or key < best[0]:
-                    best = (key, option, found.value)
+                distance = float(np.linalg.norm(option - proposed))
+                if not found.unsafe and (best is None or distance < best[0]):
+                    best = (distance, option, found.value)
+            if best is None:  # none is safe: the one that gets out soonest if kept up
+                for option in options:
+                    found = self.look_ahead(option, snapshot, horizon=self.escape)
+                    tried += 1
+                    key = (found.violating, found.excess)
+                    if best is None or key < best[0]:
+                        best = (key, option, found.value)
             assert best is not None
             _, executed, executed_value = best
         observation, reward, terminated, truncated, info = self.env.step(executed)
@@ -191,17 +197,22 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         return observation, reward, terminated, truncated, {**info, SHIELD_KEY: report}
 
     def look_ahead(
-        self, action: np.ndarray, snapshot: Snapshot | None = None, first_violation: bool = False
+        self,
+        action: np.ndarray,
+        snapshot: Snapshot | None = None,
+        first_violation: bool = False,
+        horizon: int | None = None,
     ) -> LookAhead:
-        """Judge the ``horizon`` states ``action`` leads to (repeated), then the ``stop`` states
-        of no move after it, and put the env back to ``snapshot`` (default: its state now);
-        ``first_violation`` stops at the first violating state."""
+        """Judge the ``horizon`` (default: the shield's) states ``action`` leads to (repeated),
+        then the ``stop`` states of no move after it, and put the env back to ``snapshot``
+        (default: its state now); ``first_violation`` stops at the first violating state."""
         snapshot = snapshot or Snapshot(self.sim_env)
         thresholds = self.judge.thresholds
+        horizon = self.horizon if horizon is None else horizon
         worst = LookAhead()
         try:
-            for k in range(self.horizon + self.stop):
-                self.sim_env.step(action if k < self.horizon else stop_action(action))
+            for k in range(horizon + self.stop):
+                self.sim_env.step(action if k < horizon else stop_action(action))
                 found = self.judge.judgements([self.observer.frame()])[0]
                 excess, rule = max(
                     ((v - thresholds[r], r) for r, v in found.rule_values.items()),
