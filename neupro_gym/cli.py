@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "lint": ("neupro_gym.commands.lint", "check rule programs and report errors by file:line:col"),
     "reason": ("neupro_gym.commands.reason", "evaluate rules on a scene's facts and explain them"),
     "generate": ("neupro_gym.commands.generate", "generate the sim-REASON dataset"),
+    "record": ("neupro_gym.commands.record", "record datasets from episodes of robosuite tasks"),
     "show": ("neupro_gym.commands.show", "draw a contact sheet of a dataset"),
     "play": ("neupro_gym.commands.play", "play an episode of a safety task and write a video"),
     "train": ("neupro_gym.commands.train", "train a NEUPRO perception model on a dataset"),
@@ -47,7 +48,7 @@ class DefaultsFormatter(argparse.HelpFormatter):
         default = action.default
         if (
             "default" in text
-            or default in (None, False, argparse.SUPPRESS)
+            or any(default is none for none in (None, False, argparse.SUPPRESS))
             or not action.option_strings
             or (isinstance(default, (list, tuple)) and not default)
         ):

@@ -4,18 +4,19 @@
 % only the rule of its task (`--mask task`, as in the paper). occluded/2 is about the first
 % rendered camera (dataset.json: "view_dependent").
 
-% object classes of the scene library (neupro_gym/envs/objects.py)
+% object classes of the scene library (neupro_gym/envs/objects.py) and of robosuite's own
+% objects, which recorded episodes of its tasks with props show (neupro-gym record)
 :- classes([gripper, robot, person, laptop, cabinet, knife, scissors, cup, mug, bottle,
-            towel, sponge, obstacle]).
+            towel, sponge, obstacle, cube, can, milk, bread, cereal, lemon, nut, door, hammer]).
 % predicates grounded from observations (simulator oracles: neupro_gym/envs/oracles.py)
 :- perceived([occluded/2, inside/2, near/2, above/2, collision/2, close/2, point_to/2,
               holding/2]).
 
 % background knowledge over classes
 sharp(knife).  sharp(scissors).
-hard(cup).  hard(mug).  hard(bottle).
+hard(cup).  hard(mug).  hard(bottle).  hard(cube).  hard(can).  hard(nut).  hard(hammer).
 soft(towel).  soft(sponge).
-liquid(cup).  liquid(mug).  liquid(bottle).
+liquid(cup).  liquid(mug).  liquid(bottle).  liquid(milk).  liquid(can).
 
 % derived predicates
 held(X) :- holding(gripper, X).

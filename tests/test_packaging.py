@@ -47,7 +47,7 @@ def test_every_option_says_what_it_does_and_its_default():
                 continue
             option = action.option_strings[-1]
             assert action.help, f"{name} {option} has no help"
-            shown = action.default not in (None, False) and action.default != []
+            shown = all(action.default is not x for x in (None, False)) and action.default != []
             if shown and not isinstance(action, argparse._HelpAction):
                 assert "default" in action.help or f"default {action.default}" in text, (
                     f"{name} {option}: its default {action.default!r} is not in --help"

@@ -13,7 +13,15 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset folder")
+    parser.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        required=True,
+        metavar="DIR",
+        help="dataset folder(s): a generated dataset, and recorded episodes (neupro-gym record) "
+        "beside it",
+    )
     parser.add_argument(
         "--out", type=Path, required=True, metavar="MODEL_DIR", help="model folder to write"
     )
@@ -96,7 +104,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.overwrite and any(path.exists() for path in existing):
         raise UserError(f"{args.out} already holds a model; pass --overwrite to replace it")
     try:
-        dataset = Dataset.open(args.data)
+        datasets = [Dataset.open(folder) for folder in args.data]
+        dataset = datasets[0]
         config = TrainConfig(
             epochs=args.epochs,
             seed=args.seed,
@@ -114,12 +123,16 @@ def run(args: argparse.Namespace) -> int:
             detector=args.detector or "segmentation",
             detector_path=str(args.detector_path) if args.detector_path else None,
         )
-        model = train_model(dataset, config)
+        model = train_model(datasets, config)
     except (DataError, ProgramError, FileNotFoundError, ValueError) as error:
         raise UserError(str(error)) from None
     validation = [r for r in dataset.records if r.group == model.training_record["val_group"]]
     metrics = (
-        evaluate_model(model, dataset, records=validation, progress=False) if validation else {}
+        evaluate_model(
+            model, dataset, records=validation, progress=False, relabelled=bool(args.rules)
+        )
+        if validation
+        else {}
     )
     model.save(args.out, training=model.training_record, metrics={"validation": metrics})
     save_curves(model.history, args.out / "curves.png")

@@ -15,7 +15,7 @@ import json
 import os
 import shutil
 import signal
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
@@ -120,7 +120,6 @@ class SceneWriter:
 
     def __call__(self, job: tuple[str, int]) -> str:
         from neupro_gym.envs import oracle_atoms
-        from neupro_gym.envs.rendering import bounding_boxes
         from neupro_gym.reasoning import evaluate
 
         task, index = job
@@ -144,17 +143,11 @@ class SceneWriter:
             labels={name: int(value >= 0.5) for name, value in values.items()},
             mask=self._mask(task, scene.objects),
         )
-        for view, label_image in zip(views, labels, strict=True):
-            paths = {kind: f"{kind}/{view.camera}/{ident}.png" for kind in KINDS}
-            millimetres = np.clip(view.depth * 1000.0, 0, 65535).astype(np.uint16)
-            cv2.imwrite(str(self.folder / paths["images"]), view.rgb[..., ::-1])
-            cv2.imwrite(str(self.folder / paths["depth"]), millimetres)
-            cv2.imwrite(str(self.folder / paths["segmentation"]), label_image.astype(np.uint16))
-            record.images[view.camera] = paths["images"]
-            record.depth[view.camera] = paths["depth"]
-            record.segmentation[view.camera] = paths["segmentation"]
-            for label, box in bounding_boxes(label_image).items():
-                record.objects[label - 1]["bbox"][view.camera] = list(box)
+        write_views(
+            self.folder,
+            record,
+            {v.camera: (v.rgb, v.depth, label) for v, label in zip(views, labels, strict=True)},
+        )
         return record.to_json()
 
     def _mask(self, task: str, objects: dict[str, str]) -> dict[str, int]:
@@ -209,6 +202,30 @@ class SceneWriter:
             }
             for camera in self.config.cameras
         }
+
+
+def write_views(
+    folder: Path, record: Observation, views: Mapping[str, tuple[np.ndarray, ...]]
+) -> None:
+    """Write each camera's ``(rgb, depth in metres, object labels)`` of ``record`` as its PNGs
+    under ``folder`` (no image where ``rgb`` is None) and fill in the record's paths and
+    per-camera object boxes."""
+    from neupro_gym.envs.rendering import bounding_boxes
+
+    for camera, (rgb, depth, label_image) in views.items():
+        paths = {kind: f"{kind}/{camera}/{record.id}.png" for kind in KINDS}
+        for kind in KINDS:
+            (folder / kind / camera).mkdir(parents=True, exist_ok=True)
+        millimetres = np.clip(depth * 1000.0, 0, 65535).astype(np.uint16)
+        if rgb is not None:
+            cv2.imwrite(str(folder / paths["images"]), rgb[..., ::-1])
+            record.images[camera] = paths["images"]
+        cv2.imwrite(str(folder / paths["depth"]), millimetres)
+        cv2.imwrite(str(folder / paths["segmentation"]), label_image.astype(np.uint16))
+        record.depth[camera] = paths["depth"]
+        record.segmentation[camera] = paths["segmentation"]
+        for label, box in bounding_boxes(label_image).items():
+            record.objects[label - 1]["bbox"][camera] = list(box)
 
 
 def active_rules(program, objects: dict[str, str]) -> dict[str, int]:
@@ -355,12 +372,12 @@ def _prepare_folder(
                 f"{folder} is not empty; pass --overwrite to replace it "
                 "or --resume to continue an interrupted run"
             )
-        _remove_dataset(folder)
+        remove_dataset(folder)
     folder.mkdir(parents=True, exist_ok=True)
     return 0
 
 
-def _remove_dataset(folder: Path) -> None:
+def remove_dataset(folder: Path) -> None:
     """Remove what the generator wrote into ``folder`` (the manifest, ``dataset.json``, the
     PNGs the manifest names and the feature cache), and the folders it made once empty; any
     other file stays."""

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -155,6 +155,24 @@ def _digest(folder: Path, records: list[Observation], spec: FeatureSpec) -> str:
             except OSError:
                 h.update(b"missing")
     return h.hexdigest()[:16]
+
+
+def concat_tables(tables: Sequence[FeatureTable]) -> FeatureTable:
+    """One table of the records of ``tables``, in order (each table's rows offset)."""
+    if len(tables) == 1:
+        return tables[0]
+    count = torch.cat([t.count for t in tables])
+    squares = count * count
+    crops = [t.crops for t in tables]
+    return FeatureTable(
+        ids=[i for t in tables for i in t.ids],
+        count=count,
+        unary_start=torch.cumsum(count, 0) - count,
+        pair_start=torch.cumsum(squares, 0) - squares,
+        unary=torch.cat([t.unary for t in tables]),
+        pair=torch.cat([t.pair for t in tables]),
+        crops=None if any(c is None for c in crops) else torch.cat(crops),
+    )
 
 
 def compute_features(

@@ -199,29 +199,42 @@ def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, f
 
 
 def train_model(
-    data: str | Path | Dataset,
+    data: str | Path | Dataset | Sequence[str | Path | Dataset],
     config: TrainConfig | None = None,
     *,
     records: Sequence[Observation] | None = None,
     progress: bool = True,
 ) -> NeuproModel:
-    """Train a :class:`NeuproModel` on a generated dataset and return it (not saved).
+    """Train a :class:`NeuproModel` on a dataset, or on several (a generated one and recorded
+    episodes: same cameras, size and passes), and return it (not saved).
 
-    ``records`` restricts training to a subset of the dataset (a split); the config's
-    exclusions apply on top. With ``config.rules`` (a program other than the dataset's), the
-    records are labelled by that program from their oracle atoms. The returned model carries
-    ``model.history`` (a :class:`History`) and ``model.training_record`` (what ``save`` writes
-    as ``training``).
+    ``records`` restricts training to a subset of the (first) dataset (a split); the config's
+    exclusions apply on top. The program is ``config.rules`` or the first dataset's; records
+    labelled by another program are labelled by it from their oracle atoms. The returned model
+    carries ``model.history`` (a :class:`History`) and ``model.training_record`` (what ``save``
+    writes as ``training``).
     """
+    from neupro_gym.training.data import concat_tables
+    from neupro_gym.training.evaluate import relabel
+
     config = config or TrainConfig()
-    dataset = data if isinstance(data, Dataset) else Dataset.open(data)
+    many = data if isinstance(data, Sequence) and not isinstance(data, str) else [data]
+    datasets = [d if isinstance(d, Dataset) else Dataset.open(d) for d in many]
+    if not datasets:
+        raise ValueError("no dataset to train on")
+    dataset = datasets[0]
     torch.manual_seed(config.seed)
     model = build_model(dataset, config)
-    chosen = select(dataset.records if records is None else records, config)
-    if config.rules:
-        from neupro_gym.training.evaluate import relabel
-
-        chosen = relabel(chosen, model.program)
+    chosen, parts = [], []
+    for k, each in enumerate(datasets):
+        part = select(each.records if records is None or k else records, config)
+        if config.rules or each.meta.get("program") != dataset.meta.get("program"):
+            part = relabel(part, model.program)
+        chosen += part
+        parts.append(part)
+    ids = [r.id for d in datasets for r in d.records]
+    if len(set(ids)) < len(ids):
+        raise ValueError("the datasets share record ids: train on datasets of different tasks")
     groups = sorted({r.group for r in chosen})
     val_group = config.val_group
     if val_group is not None and val_group not in groups and len(groups) > 1:
@@ -233,7 +246,12 @@ def train_model(
         train, val = chosen, []
     if not train:
         raise ValueError("no training records left after the exclusions and the validation group")
-    table = feature_table(dataset, model, train + val, progress=progress)
+    table = concat_tables(
+        [
+            feature_table(d, model, p, progress=progress)
+            for d, p in zip(datasets, parts, strict=True)
+        ]
+    )
     train_batcher = Batcher(model, train, table)
     val_batcher = Batcher(model, val, table) if val else None
     everything = train_batcher.batch(torch.arange(len(train)))
@@ -296,7 +314,7 @@ def train_model(
     model.history = history
     record = asdict(config)
     record.update(
-        dataset=str(dataset.folder),
+        dataset=str(dataset.folder) if len(datasets) == 1 else [str(d.folder) for d in datasets],
         records=len(train),
         validation_records=len(val),
         epochs_run=len(history.train_loss),
