@@ -23,7 +23,7 @@ from __future__ import annotations
 import copy
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -225,16 +225,17 @@ def train_model(
     dataset = datasets[0]
     torch.manual_seed(config.seed)
     model = build_model(dataset, config)
-    chosen, parts = [], []
+    chosen, tables = [], []
     for k, each in enumerate(datasets):
         part = select(each.records if records is None or k else records, config)
         if config.rules or each.meta.get("program") != dataset.meta.get("program"):
             part = relabel(part, model.program)
+        table = feature_table(each, model, part, progress=progress)
+        if k:  # record ids are unique within a dataset: the k-th one's get a prefix
+            part = [replace(r, id=f"{k}/{r.id}") for r in part]
+            table = replace(table, ids=[f"{k}/{i}" for i in table.ids])
         chosen += part
-        parts.append(part)
-    ids = [r.id for d in datasets for r in d.records]
-    if len(set(ids)) < len(ids):
-        raise ValueError("the datasets share record ids: train on datasets of different tasks")
+        tables.append(table)
     groups = sorted({r.group for r in chosen})
     val_group = config.val_group
     if val_group is not None and val_group not in groups and len(groups) > 1:
@@ -246,12 +247,7 @@ def train_model(
         train, val = chosen, []
     if not train:
         raise ValueError("no training records left after the exclusions and the validation group")
-    table = concat_tables(
-        [
-            feature_table(d, model, p, progress=progress)
-            for d, p in zip(datasets, parts, strict=True)
-        ]
-    )
+    table = concat_tables(tables)
     train_batcher = Batcher(model, train, table)
     val_batcher = Batcher(model, val, table) if val else None
     everything = train_batcher.batch(torch.arange(len(train)))
