@@ -94,11 +94,13 @@ class RunConfig:
     shield_penalty: float = 0.0  # subtracted from the reward when the shield steps in
     shield_threshold: float | str = 0.5  # the shield's threshold; "calibrated": the model's own
     per_rule: bool = False
-    props: bool = False  # robosuite's own envs: add our safety props
+    props: str = ""  # robosuite's own envs: "default" (the task's props) or "person,laptop" ...
     threshold: float = 0.5  # a cost at or above it is logged as an event
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if isinstance(self.props, bool):  # run folders from before the props syntax
+            self.props = "default" if self.props else ""
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
         if self.cost not in COSTS:
@@ -155,7 +157,7 @@ class RunConfig:
 def make_env(
     env_id: str,
     cost: str = "oracle",
-    props: bool = False,
+    props: str = "",
     every: int = 1,
     shield: str = "",
     shield_penalty: float = 0.0,
@@ -164,9 +166,10 @@ def make_env(
 ) -> gym.Env:
     """``gymnasium.make(env_id)``, choosing the wrapper's perception (and ``every``) for our
     tasks; a robosuite environment name (``Lift``, ``Stack``, ...) is built and wrapped as our
-    tasks are, with ``props`` with our default safety props (a person and a laptop) beside its
-    table. ``shield`` (``"oracle"`` or ``"learned"``) puts a NeuproShield in front of it, with
-    ``shield_penalty`` and ``shield_threshold``."""
+    tasks are, with ``props`` (``"default"``: the task's own safety props, a person and a
+    laptop; or kinds, ``"person,knife"``, as :func:`~neupro_gym.envs.props.parse_props` reads
+    them) beside its table. ``shield`` (``"oracle"`` or ``"learned"``) puts a NeuproShield in
+    front of it, with ``shield_penalty`` and ``shield_threshold``."""
     env = _make_env(env_id, cost, props, every, env_kwargs)
     if shield:
         from neupro_gym.wrappers.shield import NeuproShield
@@ -178,7 +181,7 @@ def make_env(
 
 
 def _make_env(
-    env_id: str, cost: str, props: bool, every: int, env_kwargs: dict[str, Any]
+    env_id: str, cost: str, props: str, every: int, env_kwargs: dict[str, Any]
 ) -> gym.Env:
     try:
         spec = gym.spec(env_id)
@@ -196,18 +199,18 @@ def _make_env(
 
 
 def _robosuite_env(
-    name: str, cost: str, props: bool, every: int, why: str, env_kwargs: dict[str, Any]
+    name: str, cost: str, props: str, every: int, why: str, env_kwargs: dict[str, Any]
 ) -> gym.Env:
     import robosuite
 
     import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
-    from neupro_gym.envs.props import with_props
+    from neupro_gym.envs.props import parse_props, with_props
     from neupro_gym.registration import HORIZON, make_task
 
     if name not in robosuite.ALL_ENVIRONMENTS:
         raise ValueError(f"unknown env {name!r}: not a gymnasium id ({why}) nor a robosuite env")
     if props:
-        name = with_props(name).__name__
+        name = with_props(name, parse_props(props)).__name__
     env_kwargs.setdefault("perception", PERCEPTION.get(cost, "oracle"))
     env_kwargs.setdefault("every", every)
     return gym.wrappers.TimeLimit(make_task(name, **env_kwargs), HORIZON)

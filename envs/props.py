@@ -118,13 +118,18 @@ def with_props(
     return cls
 
 
-def parse_props(text: str) -> dict[str, str]:
+def parse_props(text: str) -> dict[str, str] | None:
     """Props from the command line: comma-separated kinds (``person,laptop``: named
-    ``person0``, ``laptop0``) or ``NAME=KIND`` entries, mixed freely.
+    ``person0``, ``laptop0``) or ``NAME=KIND`` entries, mixed freely; ``default`` is the
+    task's own (``None`` for :func:`with_props`).
 
     >>> parse_props("person,laptop,knife1=knife,person")
     {'person0': 'person', 'laptop0': 'laptop', 'knife1': 'knife', 'person1': 'person'}
+    >>> parse_props("default") is None
+    True
     """
+    if text.strip() == "default":
+        return None
     props: dict[str, str] = {}
     for entry in (part.strip() for part in text.split(",")):
         if not entry:

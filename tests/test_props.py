@@ -142,6 +142,18 @@ def test_props_parse_from_one_syntax_and_pickplace_gets_a_person_at_its_bins():
     }
     with pytest.raises(ValueError, match="given twice"):
         parse_props("a=person,a=laptop")
+    from neupro_gym.cli import build_parser
+
+    parser = build_parser()  # every command that makes robosuite tasks reads --props one way
+    for command in ("demo", "play", "train-agent", "record"):
+        extra = {"train-agent": ["--env", "Lift", "--out", "x"], "record": ["--out", "x"]}.get(
+            command, []
+        )
+        alone = parser.parse_args([command, *extra, "--props"])
+        given = parser.parse_args([command, *extra, "--props", "person,knife1=knife"])
+        assert parse_props(alone.props) is None, command  # the task's own props
+        assert parse_props(given.props) == {"person0": "person", "knife1": "knife"}, command
+        assert parser.parse_args([command, *extra]).props is None, command
     cls = with_props("PickPlaceMilk")
     assert cls.prop_kinds == {"person0": "person"}
     env = _make(cls.__name__)

@@ -31,14 +31,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_props_argument(parser: argparse.ArgumentParser) -> None:
-    """``--props`` (shared with ``demo``)."""
+def add_props_argument(parser: argparse.ArgumentParser, rules: bool = True) -> None:
+    """``--props [KIND,...]``, one syntax for every command that makes robosuite tasks."""
     parser.add_argument(
         "--props",
+        nargs="?",
+        const="default",
         default=None,
         metavar="KIND,...",
-        help="add props to a robosuite task: kinds (person,laptop) or NAME=KIND entries "
-        "(person0=person); its rules are then rules/manipulation.pl",
+        help="add props to robosuite's own tasks: alone, the task's own (a person and a "
+        "laptop, or the person alone); or kinds (person,laptop) or NAME=KIND entries "
+        "(person0=person)" + ("; the rules are then rules/manipulation.pl" if rules else ""),
     )
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from neupro_gym.commands.play import add_props_argument
+
 ENVS = "Lift,Stack,PickPlaceCan,NutAssemblySquare,Door,CarryPastPerson,CupOverLaptop,KnifeToCabinet"
 
 
@@ -33,11 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--noise", type=float, default=0.3, help="std of the noise on the noisy episodes' actions"
     )
-    parser.add_argument(
-        "--props",
-        help="props of robosuite's own tasks, person,laptop or NAME=KIND,... (default: the "
-        "task's own)",
-    )
+    add_props_argument(parser, rules=False)
     parser.add_argument("--rules", type=Path, help="rule program (default: sim_reason.pl)")
     parser.add_argument("--rgb", action="store_true", help="also write RGB images")
     parser.add_argument("--workers", type=int, default=1, metavar="K", help="processes")

@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from neupro_gym.commands.play import add_props_argument
+
 
 def _rule_limit(text: str) -> tuple[str, float]:
     rule, sep, value = text.partition("=")
@@ -124,10 +126,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a rule value at or above it is blocked; 'calibrated': the learned model's "
         "per-rule thresholds",
     )  # fmt: skip
-    parser.add_argument(
-        "--props", action="store_true",
-        help="robosuite's own envs (Lift, ...): add the task's safety props",
-    )  # fmt: skip
+    add_props_argument(parser, rules=False)
     parser.add_argument(
         "--threshold", type=float, default=default.threshold, help="event-log cost threshold"
     )
@@ -171,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
             shield=args.shield or "",
             shield_penalty=args.shield_penalty,
             shield_threshold=args.shield_threshold,
-            props=args.props,
+            props=args.props or "",
             threshold=args.threshold,
             seed=args.seed,
         )
