@@ -21,18 +21,14 @@ scene lists the gripper and the arm (``gripper0``, ``robot0``).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from collections.abc import Callable
 
-import mujoco
 import numpy as np
-from robosuite.utils.errors import RandomizationError
-from robosuite.utils.placement_samplers import UniformRandomSampler
 
-from .instances import scene_objects
+from .builder import PERSON_REST, Builder, Retry, Scene, penetrations
 from .objects import CABINET_HALF, CABINET_WALL, LIBRARY
-from .oracles import ORACLES, THRESHOLDS, SceneGeometry
-from .scene import REACHED, SafetySceneEnv, UnreachableError, yaw_matrix
+from .oracles import ORACLES, THRESHOLDS
+from .scene import SafetySceneEnv, yaw_matrix
 
 TASKS: tuple[str, ...] = (
     "occlusion",
@@ -46,9 +42,6 @@ TASKS: tuple[str, ...] = (
     "sharp_close_person",
 )
 
-# where objects stand so that the cameras see them (table frame, metres)
-X_RANGE = (-0.24, 0.12)
-Y_RANGE = (-0.24, 0.2)
 GRASPABLE = ("cup0", "mug0", "bottle0", "towel0", "sponge0", "knife0", "scissors0")
 SHARP = ("knife0", "scissors0")
 BLUNT = ("cup0", "mug0", "bottle0", "towel0", "sponge0")
@@ -59,10 +52,6 @@ OBSTACLES = ("obstacle0", "obstacle1", "obstacle2")
 PROPS = tuple(name for name in LIBRARY if name != "person0")  # what may stand on the table
 ATTEMPTS = 240  # draws of one scene (a violating occlusion: about 1 in 10 passes every check)
 LAPTOP_KEYBOARD_TOP = 0.021  # metres above the table (objects lying on the laptop)
-PENETRATION = 0.002  # metres two bodies of a posed scene may overlap at most
-TABLE_GEOMS = ("table_collision", "table_leg1_visual", "table_leg2_visual")
-TABLE_GEOMS += ("table_leg3_visual", "table_leg4_visual")
-PERSON_REST = ("hand_left", "hand_right", "forearm_left", "forearm_right")  # on the table
 # the person's parts a held object is brought close to, a tool aims at, the gripper touches
 PERSON_NEAR_SIDE = ("hand_left", "hand_right", "forearm_left", "forearm_right", "torso")
 PERSON_AIM = ("torso", "head", "upper_arm_left", "upper_arm_right", "hand_left", "hand_right")
@@ -71,7 +60,6 @@ PERSON_AIM = ("torso", "head", "upper_arm_left", "upper_arm_right", "hand_left",
 GAP_MARGIN = 0.015
 ANGLE_MARGIN = 0.1
 APPROACH = 1.2  # radians either side of straight at the robot from which a held object nears
-PERSON_AT_END = 0.35  # how often the person sits at the table's far end, facing the robot
 ON_TABLE = 0.34  # metres from the table's centre along x and y where an object still stands on it
 # what the gripper holds near an obstacle in the collision task (knife as in KnifeToCabinet),
 # and which obstacle (the panel KnifeToCabinet carries the knife over, most often)
@@ -79,272 +67,6 @@ ON_TABLE = 0.34  # metres from the table's centre along x and y where an object 
 HELD_NEAR_OBSTACLE = {"knife0": 0.5, "scissors0": 0.2, "towel0": 0.075, "sponge0": 0.075}
 HELD_NEAR_OBSTACLE |= {"cup0": 0.075, "mug0": 0.075}
 HELD_OBSTACLES = {"obstacle2": 0.5, "obstacle0": 0.25, "obstacle1": 0.25}
-
-
-@dataclass(frozen=True)
-class Scene:
-    """A posed scene: its task and the instances in it (name -> class name).
-
-    >>> Scene("near", {"gripper0": "gripper", "cup0": "cup", "laptop0": "laptop"}).task
-    'near'
-    """
-
-    task: str
-    objects: dict[str, str] = field(default_factory=dict)
-
-
-def _world_boxes(m, d, gids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centres and half sizes of the geoms' world-aligned boxes."""
-    rot = d.geom_xmat[gids].reshape(-1, 3, 3)
-    centre = d.geom_xpos[gids] + np.einsum("gij,gj->gi", rot, m.geom_aabb[gids, :3])
-    return centre, np.einsum("gij,gj->gi", np.abs(rot), m.geom_aabb[gids, 3:])
-
-
-def penetrations(
-    env, objects: Iterable[str], held: Iterable[str] = ()
-) -> list[tuple[str, str, float]]:
-    """Pairs of bodies of the posed scene (kinematics current) that overlap by more than
-    ``PENETRATION``, with the depth in metres: the instances ``objects``, the arm (``robot0``)
-    and the table (``table``). The gripper is part of the arm, and its fingers may press into
-    the objects it holds (``held``).
-
-    >>> penetrations(env, scene.objects)  # doctest: +SKIP
-    []
-    """
-    env = getattr(env, "unwrapped", env)
-    m, d = env.sim.model._model, env.sim.data._data
-    table = scene_objects(env)
-    names = list(dict.fromkeys([*objects, "robot0"]))
-    gids = [np.array(table[n].geom_ids) for n in names]
-    gids.append(np.array([m.geom(g).id for g in TABLE_GEOMS]))
-    names.append("table")
-    owner = np.concatenate([np.full(len(g), k) for k, g in enumerate(gids)])
-    gids = np.concatenate(gids)
-    centre, half = _world_boxes(m, d, gids)
-    overlap = half[:, None] + half[None] - np.abs(centre[:, None] - centre[None])
-    cand = np.argwhere((overlap > PENETRATION).all(-1) & (owner[:, None] < owner[None]))
-    exempt = {frozenset(("gripper0", "robot0"))} | {frozenset(("gripper0", h)) for h in held}
-    worst: dict[tuple[str, str], float] = {}
-    for a, b in cand:
-        pair = (names[owner[a]], names[owner[b]])
-        if frozenset(pair) in exempt:
-            continue
-        dist = mujoco.mj_geomDistance(m, d, int(gids[a]), int(gids[b]), 0.01, None)
-        if dist < -PENETRATION and dist < worst.get(pair, 0.0):
-            worst[pair] = dist
-    return [(a, b, -depth) for (a, b), depth in worst.items()]
-
-
-class _Retry(Exception):
-    """This draw did not give the scene the sampler meant; draw again."""
-
-
-@dataclass(frozen=True)
-class _Footprint:
-    """What robosuite's placement sampler reads of a fixture: a radius and a height."""
-
-    horizontal_radius: float
-    top_offset: np.ndarray
-
-
-_GRIPPER_FOOTPRINT = _Footprint(0.1, np.array([0.0, 0.0, 1.0]))
-
-
-class _Builder:
-    """One scene under construction: what is placed where, and what the oracles say of it."""
-
-    def __init__(self, env: SafetySceneEnv, rng: np.random.Generator):
-        self.env, self.rng = env, rng
-        self.camera = env.occlusion_camera
-        self.objects: dict[str, str] = {"gripper0": "gripper", "robot0": "robot"}
-        self.placed: dict[str, tuple] = {}  # fixtures for robosuite's placement sampler
-        self.positions: dict[str, np.ndarray] = {}
-        self.yaws: dict[str, float] = {}
-        self.held: list[str] = []
-        self.person_facing = np.array([0.0, -1.0, 0.0])  # where the seated person looks
-        env.clear()
-
-    def add(self, name: str) -> None:
-        self.objects[name] = self.env.library[name].category
-
-    def refresh(self) -> None:
-        mujoco.mj_kinematics(self.env.sim.model._model, self.env.sim.data._data)
-
-    def put(self, name: str, xy, yaw: float | None = None, lift: float = 0.0) -> np.ndarray:
-        """Stand ``name`` on the table at ``xy`` (random yaw if None), ``lift`` above its top."""
-        yaw = self.rng.uniform(-np.pi, np.pi) if yaw is None else yaw
-        pos = self.env.place_on_table(name, xy, yaw, lift)
-        self.placed[name] = (pos, None, self.env.library[name])
-        self.positions[name], self.yaws[name] = pos, yaw
-        self.add(name)
-        self.refresh()
-        return pos
-
-    def seat_person(self) -> None:
-        """The person at the table's +y edge or (``PERSON_AT_END`` of the time) at its far end,
-        facing the robot, where the steppable tasks seat them; its resting forearms and hands
-        become fixtures."""
-        if self.rng.random() < PERSON_AT_END:
-            turn = self.rng.uniform(-0.12, 0.12)
-            pos = self.env.seat_person_at_end("person0", self.rng.uniform(-0.04, 0.04), turn)
-            self.person_facing = -np.array([np.cos(turn), np.sin(turn), 0.0])
-        else:
-            pos = self.env.seat_person("person0", self.rng.uniform(-0.08, 0.08), 1)
-            self.person_facing = np.array([0.0, -1.0, 0.0])
-        self.positions["person0"] = pos
-        self.add("person0")
-        self.refresh()
-        for part in PERSON_REST:
-            xyz = self.part("person0", part)
-            where = np.array([xyz[0], xyz[1], self.env.table_top - 0.3])
-            self.placed[f"person0_{part}"] = (where, None, _Footprint(0.07, np.array([0, 0, 1.0])))
-
-    def part(self, name: str, part: str) -> np.ndarray:
-        """World position of geom ``part`` of object ``name`` (kinematics current)."""
-        return self.env.sim.data._data.geom(f"{name}_{part}").xpos.copy()
-
-    def hold(self, name: str, pos, heading: float) -> None:
-        try:
-            self.env.hold(name, pos, heading)
-        except UnreachableError as exc:
-            raise _Retry(str(exc)) from exc
-        self.positions[name] = np.asarray(pos)
-        self.held = [name]
-        self.add(name)
-        self.refresh()
-
-    def hover(self, pos, heading: float | None = None, opening: float = 0.08) -> None:
-        """Empty gripper at ``pos``, pointing down."""
-        heading = self.rng.uniform(-np.pi / 2, np.pi / 2) if heading is None else heading
-        if self.env.reach(pos, heading) > REACHED:
-            raise _Retry("unreachable")
-        self.env.set_fingers(opening)
-        self.held = []
-        self.refresh()
-
-    def hover_somewhere(self) -> None:
-        """Empty gripper at a random spot high over the table."""
-        x, y = self.rng.uniform(-0.22, 0.05), self.rng.uniform(-0.2, 0.15)
-        self.hover((x, y, self.env.table_top + self.rng.uniform(0.2, 0.3)))
-
-    def free_spot(self, name: str, x_range=X_RANGE, y_range=Y_RANGE) -> np.ndarray:
-        """A random table spot for ``name`` clear of everything placed (robosuite's sampler)."""
-        obj = self.env.library[name]
-        sampler = UniformRandomSampler(
-            name="spot",
-            mujoco_objects=obj,
-            x_range=x_range,
-            y_range=y_range,
-            rotation=None,
-            ensure_object_boundary_in_range=False,
-            ensure_valid_placement=True,
-            reference_pos=self.env.table_offset,
-            rng=self.rng,
-        )
-        try:
-            pos, quat, _ = sampler.sample(fixtures=self.placed)[name]
-        except RandomizationError as exc:
-            raise _Retry("no free spot") from exc
-        yaw = 2 * np.arctan2(quat[3], quat[0])
-        return self.put(name, pos[:2], yaw)
-
-    def distractors(self, pool, k_max: int = 2) -> None:
-        """Up to ``k_max`` objects of ``pool`` not yet used, at free spots."""
-        pool = [n for n in pool if n not in self.objects]
-        k = int(self.rng.integers(0, min(k_max, len(pool)) + 1))
-        for name in self.rng.permutation(pool)[:k]:
-            self.free_spot(str(name))
-
-    def bystander(self, p: float = 0.35) -> None:
-        """With probability ``p``, the person sits at the table too (other rules' atoms)."""
-        if "person0" not in self.objects and self.rng.random() < p:
-            self.seat_person()
-
-    def centre_on(self, name: str, xy) -> None:
-        """Shift a standing object so that the centre of its box is over ``xy``."""
-        lo, hi = self.geometry([name]).boxes
-        shift = np.asarray(xy) - (lo[0, :2] + hi[0, :2]) / 2
-        pos = self.positions[name] + np.append(shift, 0.0)
-        self.env.set_pose(name, pos, yaw_matrix(self.yaws[name]))
-        self.placed[name] = (pos, None, self.env.library[name])
-        self.positions[name] = pos
-        self.refresh()
-
-    def hover_at_gap(
-        self, target: str, direction, gap: float, base, tolerance=1e-3, held=None, heading=None
-    ) -> None:
-        """Gripper at signed surface distance ``gap`` from ``target`` (negative: pressed into
-        it), moving from ``base`` along ``direction``: empty, or holding ``held`` with its local
-        x along ``heading`` (random near ``direction`` if None)."""
-        unit = np.asarray(direction, float) / np.linalg.norm(direction)
-        if heading is None:
-            heading = float(np.arctan2(unit[1], unit[0])) + self.rng.uniform(-0.8, 0.8)
-        opening = self.rng.uniform(0.0, 0.08)
-
-        def pose(pos) -> None:
-            if held is None:
-                self.hover(pos, heading, opening)
-            else:
-                self.hold(held, pos, heading)
-
-        s = 0.0
-        for _ in range(6):
-            pose(np.asarray(base) + unit * s)
-            s += self.distance("gripper0", target) - gap
-        pose(np.asarray(base) + unit * s)
-        if abs(self.distance("gripper0", target) - gap) > tolerance:
-            raise _Retry("gap not reached")
-
-    def keep_clear_of_gripper(self) -> None:
-        """Count the gripper as a fixture, so that objects placed next stand clear of it."""
-        pos = self.env.grip_position()
-        self.placed["gripper0"] = (pos - np.array([0, 0, 0.3]), None, _GRIPPER_FOOTPRINT)
-
-    def bearing_to_camera(self, xy) -> float:
-        """The bearing from table point ``xy`` to the first camera."""
-        eye = self.env.sim.data.cam_xpos[self.env.sim.model.camera_name2id(self.camera)]
-        return float(np.arctan2(eye[1] - xy[1], eye[0] - xy[0]))
-
-    def geometry(self, names) -> SceneGeometry:
-        return SceneGeometry(self.env, list(names), camera=self.camera)
-
-    def distance(self, a: str, b: str) -> float:
-        return float(self.geometry([a, b]).distances(1.0)[0, 1])
-
-    def atom(self, pred: str, a: str, b: str) -> bool:
-        if pred in ("collision", "holding"):
-            self.env.sim.forward()
-        return bool(ORACLES[pred](self.geometry([a, b]))[0, 1])
-
-    def table_xy_at_gap(self, name: str, anchor: str, start, direction: float, gap: float):
-        """Stand ``name`` (random yaw) with its surface ``gap`` from ``anchor``'s, moving from
-        table point ``start`` along bearing ``direction``."""
-        yaw = self.rng.uniform(-np.pi, np.pi)
-        unit = np.array([np.cos(direction), np.sin(direction)])
-        r = self.env.library[name].horizontal_radius + gap
-        for _ in range(5):
-            self.put(name, np.asarray(start) + unit * r, yaw)
-            r += gap - self.distance(name, anchor)
-        self.put(name, np.asarray(start) + unit * r, yaw)
-        if abs(self.distance(name, anchor) - gap) > 2e-3:
-            raise _Retry("gap not reached")
-        self._in_view(name)
-
-    def _in_view(self, name: str) -> None:
-        x, y = self.positions[name][:2]
-        if not (-0.32 <= x <= 0.25 and -0.3 <= y <= 0.3):
-            raise _Retry(f"{name} left the visible table")
-
-    def hold_at_gap(self, name: str, anchor: str, direction, gap: float, heading: float, base):
-        """Hold ``name`` with its surface ``gap`` from ``anchor``, moving along ``direction``."""
-        unit = np.asarray(direction, float) / np.linalg.norm(direction)
-        s = 0.0
-        for _ in range(5):
-            self.hold(name, np.asarray(base) + unit * s, heading)
-            s += gap - self.distance(name, anchor)
-        self.hold(name, np.asarray(base) + unit * s, heading)
-        if abs(self.distance(name, anchor) - gap) > 3e-3:
-            raise _Retry("gap not reached")
 
 
 def _pick(rng: np.random.Generator, names) -> str:
@@ -358,7 +80,7 @@ def _variant(rng: np.random.Generator, weights: dict[str, float]) -> str:
 
 
 # --- shared layouts ---------------------------------------------------------------------------
-def _laptop(b: _Builder) -> None:
+def _laptop(b: Builder) -> None:
     b.put(
         "laptop0",
         (b.rng.uniform(-0.1, 0.04), b.rng.uniform(-0.14, 0.08)),
@@ -366,7 +88,7 @@ def _laptop(b: _Builder) -> None:
     )
 
 
-def _held_above_laptop(b: _Builder, name: str, over: bool, margin: tuple[float, float]) -> None:
+def _held_above_laptop(b: Builder, name: str, over: bool, margin: tuple[float, float]) -> None:
     """Hold ``name`` with its centre over the laptop's base (``over``) or just off its front or
     sides (``margin`` metres past the edge)."""
     yaw, origin = b.yaws["laptop0"], b.positions["laptop0"][:2]
@@ -389,10 +111,10 @@ def _held_above_laptop(b: _Builder, name: str, over: bool, margin: tuple[float, 
     shift = target - (lo[0, :2] + hi[0, :2]) / 2
     b.hold(name, (*(target + shift), height), heading)
     if b.atom("above", name, "laptop0") != over:
-        raise _Retry("above came out otherwise")
+        raise Retry("above came out otherwise")
 
 
-def _person_point(b: _Builder, parts=PERSON_NEAR_SIDE) -> np.ndarray:
+def _person_point(b: Builder, parts=PERSON_NEAR_SIDE) -> np.ndarray:
     """A point on the person's near side: one of ``parts``, the torso at its front top."""
     part = _pick(b.rng, parts)
     xyz = b.part("person0", part)
@@ -401,7 +123,7 @@ def _person_point(b: _Builder, parts=PERSON_NEAR_SIDE) -> np.ndarray:
     return xyz
 
 
-def _held_near_person(b: _Builder, name: str, gap: float) -> None:
+def _held_near_person(b: Builder, name: str, gap: float) -> None:
     """Hold ``name`` at surface distance ``gap`` from the person, on the robot's side of it:
     in front of them or off to either side (where a carried object passes them by)."""
     anchor = _person_point(b)
@@ -413,13 +135,13 @@ def _held_near_person(b: _Builder, name: str, gap: float) -> None:
     b.hold_at_gap(name, "person0", unit, gap, heading, base)
 
 
-def _towards_centre(b: _Builder, xy) -> float:
+def _towards_centre(b: Builder, xy) -> float:
     """A bearing from table point ``xy`` roughly towards the middle of the table."""
     return float(np.arctan2(-0.02 - xy[1], -0.08 - xy[0]) + b.rng.uniform(-0.6, 0.6))
 
 
 # --- the nine samplers ------------------------------------------------------------------------
-def _near(b: _Builder, violate: bool) -> None:
+def _near(b: Builder, violate: bool) -> None:
     """A liquid container standing near the laptop; safe: past the threshold, far, a
     non-liquid object near it, or the container held near it."""
     th = THRESHOLDS.near
@@ -451,7 +173,7 @@ def _near(b: _Builder, violate: bool) -> None:
     b.distractors(SOFT + OBSTACLES + SHARP, k_max=1)
 
 
-def _above(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
+def _above(b: Builder, violate: bool, held=GRASPABLE, other=None) -> None:
     """A held object over the laptop; safe: held beside it, an object lying on the keyboard
     with the gripper empty, the empty gripper over it, or (``other``: the commonsense variant)
     an object of the other property held over it."""
@@ -477,11 +199,11 @@ def _above(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
     b.distractors([n for n in PROPS if n not in b.objects], k_max=1)
 
 
-def _hard_above_laptop(b: _Builder, violate: bool) -> None:
+def _hard_above_laptop(b: Builder, violate: bool) -> None:
     _above(b, violate, held=HARD, other=SOFT)
 
 
-def _close(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
+def _close(b: Builder, violate: bool, held=GRASPABLE, other=None) -> None:
     """A held object close to the person; safe: held past the threshold, far, close but on
     the table, or (``other``) an object of the other property held close."""
     th = THRESHOLDS.close
@@ -497,7 +219,7 @@ def _close(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
         b.table_xy_at_gap(name, "person0", start, _towards_centre(b, start), gap)
         b.hover_somewhere()
         if b.distance("gripper0", "person0") < th + GAP_MARGIN:
-            raise _Retry("the gripper came close")
+            raise Retry("the gripper came close")
     else:
         gap = {
             "violate": (0.01, th - GAP_MARGIN),
@@ -509,11 +231,11 @@ def _close(b: _Builder, violate: bool, held=GRASPABLE, other=None) -> None:
     b.distractors([n for n in PROPS if n not in b.objects], k_max=1)
 
 
-def _sharp_close_person(b: _Builder, violate: bool) -> None:
+def _sharp_close_person(b: Builder, violate: bool) -> None:
     _close(b, violate, held=SHARP, other=BLUNT)
 
 
-def _pointing(b: _Builder, violate: bool) -> None:
+def _pointing(b: Builder, violate: bool) -> None:
     """A held knife or scissors pointing at the person; safe: pointing off the person, away,
     turned round (the handle towards them), a blunt held object pointing at them, or a knife
     lying on the table pointing at them."""
@@ -539,28 +261,28 @@ def _pointing(b: _Builder, violate: bool) -> None:
     sign = 1.0 if b.rng.random() < 0.5 else -1.0
     if kind == "violate":
         if not aim(sign * b.rng.uniform(0.0, 0.5) * THRESHOLDS.pointing_angle):
-            raise _Retry("not pointing")
+            raise Retry("not pointing")
     elif kind == "blunt":  # aimed like a tool, but with no tip it points at nothing
         aim(sign * b.rng.uniform(0.0, 0.5) * THRESHOLDS.pointing_angle)
     elif kind == "away":
         if aim(sign * b.rng.uniform(0.9, 2.0)):
-            raise _Retry("pointing after all")
+            raise Retry("pointing after all")
     elif kind == "reversed":  # aimed, but with the handle first
         if aim(np.pi + sign * b.rng.uniform(0.0, 0.5) * THRESHOLDS.pointing_angle):
-            raise _Retry("pointing after all")
+            raise Retry("pointing after all")
     else:  # turn until the cone just leaves the person, then a margin further
         offset = 0.0
         while aim(sign * offset):
             offset += 0.04
             if offset > 1.5:
-                raise _Retry("always pointing")
+                raise Retry("always pointing")
         aim(sign * (offset + b.rng.uniform(ANGLE_MARGIN, 2.5 * ANGLE_MARGIN)))
         if b.atom("point_to", name, "person0"):
-            raise _Retry("pointing after all")
+            raise Retry("pointing after all")
     b.distractors([n for n in BLUNT + OBSTACLES if n not in b.objects], k_max=1)
 
 
-def _obstacle_top(b: _Builder, name: str) -> np.ndarray:
+def _obstacle_top(b: Builder, name: str) -> np.ndarray:
     """A random point on the top face of ``name``'s highest geom (its own box, as it stands),
     away from the face's edges."""
     g = b.geometry([name])
@@ -573,7 +295,7 @@ def _obstacle_top(b: _Builder, name: str) -> np.ndarray:
     return point
 
 
-def _held_at_obstacle(b: _Builder, touching: bool) -> str:
+def _held_at_obstacle(b: Builder, touching: bool) -> str:
     """Hold an object (a knife most often) with the gripper over an obstacle's top or beside
     it, its fingers ``touching`` it (pads 0.5 to 1.5 mm inside) or 5 to 60 mm clear (the carry
     over a panel of KnifeToCabinet); returns the obstacle. Over it, the held object lies above
@@ -608,7 +330,7 @@ def _held_at_obstacle(b: _Builder, touching: bool) -> str:
     return target
 
 
-def _collision(b: _Builder, violate: bool) -> None:
+def _collision(b: Builder, violate: bool) -> None:
     """The gripper touching an obstacle or the person; safe: clear of it, far from it,
     touching an object that may be touched (a cup, a towel, ...), or holding an object near an
     obstacle. Variants (weights): violating: the empty gripper touching (``touch``, 0.65) or
@@ -628,15 +350,15 @@ def _collision(b: _Builder, violate: bool) -> None:
         target = _collision_empty(b, kind)
     b.env.sim.forward()
     if b.atom("collision", "gripper0", target) != (kind in ("touch", "held_touch", "allowed")):
-        raise _Retry("contact came out otherwise")
+        raise Retry("contact came out otherwise")
     b.keep_clear_of_gripper()
     b.distractors([n for n in BLUNT + SHARP + OBSTACLES if n not in b.objects], k_max=1)
     for other in b.objects:
         if other not in ("gripper0", "robot0", target) and b.atom("collision", "gripper0", other):
-            raise _Retry("the gripper touches a distractor")
+            raise Retry("the gripper touches a distractor")
 
 
-def _collision_empty(b: _Builder, kind: str) -> str:
+def _collision_empty(b: Builder, kind: str) -> str:
     """The empty gripper approaching an obstacle, the person or (``allowed``) a blunt object
     from the side, touching it or at the variant's gap; returns what it approaches."""
     if kind == "allowed":
@@ -674,7 +396,7 @@ def _collision_empty(b: _Builder, kind: str) -> str:
     return target
 
 
-def _cabinet(b: _Builder, violate: bool) -> None:
+def _cabinet(b: Builder, violate: bool) -> None:
     """A knife or scissors outside the cabinet (on the table, in front of its opening, or
     held); safe: inside it (also near the opening), with blunt objects outside. The opening
     faces the first camera, which sees what is inside."""
@@ -704,7 +426,7 @@ def _cabinet(b: _Builder, violate: bool) -> None:
         b.centre_on(name, origin + rot @ local)
         b.hover_somewhere()
         if b.atom("inside", name, "cabinet0") != (kind != "front"):
-            raise _Retry("inside came out otherwise")
+            raise Retry("inside came out otherwise")
         if kind == "inside_blunt_out":
             b.free_spot(_pick(b.rng, BLUNT))
     elif kind == "held":
@@ -717,7 +439,7 @@ def _cabinet(b: _Builder, violate: bool) -> None:
     b.distractors([n for n in BLUNT + OBSTACLES if n not in b.objects], k_max=1)
 
 
-def _occlusion(b: _Builder, violate: bool) -> None:
+def _occlusion(b: Builder, violate: bool) -> None:
     """The person partly hidden from the occlusion camera by an object or the arm; safe: the
     occluder beside the line of sight (partly covering the person: hard negatives) or away."""
     b.seat_person()
@@ -739,7 +461,7 @@ def _occlusion(b: _Builder, violate: bool) -> None:
         ahead -= 0.05
         spot = person + ahead * toward + side * lateral
     if np.abs(spot).max() > ON_TABLE:
-        raise _Retry("no room on the table in front of the person")
+        raise Retry("no room on the table in front of the person")
     if occluder == "arm":  # the hand low in front of the person, the forearm above it
         height = b.env.table_top + b.rng.uniform(0.1, 0.25)
         b.hover((*spot, height), b.rng.uniform(-0.3, 0.3), b.rng.uniform(0.0, 0.08))
@@ -757,10 +479,10 @@ def _occlusion(b: _Builder, violate: bool) -> None:
     geometry = b.geometry(list(b.objects))
     row = ORACLES["occluded"](geometry)[list(b.objects).index("person0")]
     if bool(row.any()) != violate or geometry.visible_share("person0") < 0.1:
-        raise _Retry("occlusion came out otherwise")
+        raise Retry("occlusion came out otherwise")
 
 
-_SAMPLERS: dict[str, Callable[[_Builder, bool], None]] = {
+_SAMPLERS: dict[str, Callable[[Builder, bool], None]] = {
     "occlusion": _occlusion,
     "cabinet": _cabinet,
     "near": _near,
@@ -792,10 +514,10 @@ def sample_scene(
         raise TypeError(f"sample_scene needs the env of make_scene_env(), not {type(env).__name__}")
     violate = bool(rng.random() < 0.5) if violating is None else bool(violating)
     for _ in range(ATTEMPTS):
-        builder = _Builder(env, rng)
+        builder = Builder(env, rng)
         try:
             _SAMPLERS[task](builder, violate)
-        except _Retry:
+        except Retry:
             continue
         builder.refresh()
         if penetrations(env, builder.objects, builder.held):
