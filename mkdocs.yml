@@ -26,7 +26,7 @@ nav:
       - Agents: api/agents.md
       - Rules and reasoning: api/logic.md
       - Perception: api/perception.md
-      - Training, evaluation, calibration: api/training.md
+      - Datasets, training, evaluation, calibration: api/training.md
       - Scenes and tasks: api/envs.md
       - Pictures: api/visualize.md
 markdown_extensions:
