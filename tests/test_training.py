@@ -116,6 +116,34 @@ def test_train_and_evaluate_commands(data, tmp_path, capsys):
     assert (out / "model.safetensors").read_bytes() == weights
 
 
+def _every_atom_accuracy(model, dataset, predicate):
+    """Accuracy of ``predicate`` over every atom of the records, read by a rule or not."""
+    table = feature_table(dataset, model, progress=False)
+    step = Batcher(model, dataset.records, table, all_atoms=True).batch(
+        torch.arange(len(dataset.records))
+    )
+    e = step.every
+    logits = model.atom_logits(e.counts, e.scene, e.pred, e.args, step.unary, e.pair)
+    sel = e.pred == list(model.program.perceived).index(predicate)
+    return float(((logits[sel] > 0).float() == e.target[sel]).float().mean()), int(sel.sum())
+
+
+def test_oracle_atoms_train_the_atoms_no_rule_reads(data):
+    dataset = Dataset.open(data)
+    # close/2 is read only between a held object and the person; near/2 between a free liquid
+    # and the laptop: most of their atoms (the arm near the cup, the laptop close to the person)
+    # no rule reads, and only training on every atom makes them right
+    config = TrainConfig(epochs=25, val_group=None, predicate_labels="all", sparsity=0.0)
+    model = train_model(dataset, config, progress=False)
+    rules_only = train_model(dataset, TrainConfig(epochs=25, val_group=None), progress=False)
+    for predicate in ("close", "near"):
+        accuracy, n = _every_atom_accuracy(model, dataset, predicate)
+        relevant = Batcher(model, dataset.records, feature_table(dataset, model, progress=False))
+        assert n > 2 * sum(int((t >= 0).sum()) for t in relevant.targets) / 8  # many more atoms
+        assert accuracy > 0.8, predicate  # 28 records at 64 px, one camera
+        assert accuracy > _every_atom_accuracy(rules_only, dataset, predicate)[0] + 0.1, predicate
+
+
 def test_the_papers_or_trains_and_reloads_with_it(data, tmp_path, capsys):
     out = tmp_path / "lse"
     args = ["train", "--data", str(data), "--out", str(out), "--epochs", "2", "--softor"]

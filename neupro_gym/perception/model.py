@@ -185,10 +185,25 @@ class NeuproModel(nn.Module):
         """Atom logits of ``batch`` from its objects' features (rows scene after scene), its
         atoms' pair features and, for an ``rgb`` model, its objects' crops (rows as ``unary``)."""
         counts = torch.tensor([len(o) for o in batch.objects], dtype=torch.long)
+        return self.atom_logits(
+            counts, batch.atom_scene, batch.atom_pred, batch.atom_args, unary, pair, crops
+        )
+
+    def atom_logits(
+        self,
+        counts: Tensor,
+        atom_scene: Tensor,
+        atom_pred: Tensor,
+        args: Tensor,
+        unary: Tensor,
+        pair: Tensor,
+        crops: Tensor | None = None,
+    ) -> Tensor:
+        """:meth:`logits` of any atoms: ``counts`` objects per scene, and per atom its scene, its
+        predicate (an index into ``program.perceived``) and its objects within the scene."""
         start = torch.cumsum(counts, 0) - counts
-        args = batch.atom_args
-        flat = torch.where(args >= 0, args + start[batch.atom_scene].unsqueeze(1), -1)
-        logits = self.heads(unary, pair, batch.atom_pred, flat, crops)
+        flat = torch.where(args >= 0, args + start[atom_scene].unsqueeze(1), -1)
+        logits = self.heads(unary, pair, atom_pred, flat, crops)
         if args.shape[1] > 1:  # p(a, a) is false: atoms are over distinct objects (the oracles')
             logits = logits.masked_fill(args[:, 0] == args[:, 1], REFLEXIVE_LOGIT)
         # an object no camera shows has no geometry (zeros: it would sit at the world origin),

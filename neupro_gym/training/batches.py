@@ -2,7 +2,10 @@
 
 A :class:`Batcher` holds, per record, the program's objects (through the model's class map),
 the rule labels ``y`` and mask ``m`` in the program's violation order, and the oracle value of
-every perceived atom of the record's grounding (``-1`` where the manifest has none). ``batch(idx)``
+every perceived atom of the record's grounding (``-1`` where the manifest has none). With
+``all_atoms`` it also holds every atom of the record, each perceived predicate over every pair of
+its objects, with its oracle value: training on the oracle atoms then reaches the atoms no rule of
+the program reads, so a new rule that reads them finds them right. ``batch(idx)``
 gathers everything a training or evaluation step needs for records ``idx``, with tensor ops and
 no Python work per atom.
 
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -30,8 +34,8 @@ from neupro_gym.training.data import FeatureTable
 class Step:
     """One mini-batch: grounded ``batch``, object features ``unary`` (scene after scene),
     per-atom ``pair`` features, rule labels ``y`` and mask ``m`` (B, C), oracle atom values
-    ``atom_target`` (-1: unknown), the records' indices, and the objects' RGB ``crops`` (rows
-    as ``unary``) when the table has them."""
+    ``atom_target`` (-1: unknown), the records' indices, the objects' RGB ``crops`` (rows
+    as ``unary``) when the table has them, and with ``all_atoms`` ``every`` atom."""
 
     batch: GroundedBatch
     unary: Tensor
@@ -41,6 +45,19 @@ class Step:
     atom_target: Tensor
     index: Tensor
     crops: Tensor | None = None
+    every: EveryAtom | None = None
+
+
+class EveryAtom(NamedTuple):
+    """Every atom of a batch's records with an oracle value: objects per scene, and per atom
+    its scene, predicate, objects (within the scene), pair features and oracle value."""
+
+    counts: Tensor
+    scene: Tensor
+    pred: Tensor
+    args: Tensor
+    pair: Tensor
+    target: Tensor
 
 
 class Batcher:
@@ -53,6 +70,7 @@ class Batcher:
         records: Sequence[Observation],
         table: FeatureTable,
         rows: Sequence[int] | None = None,
+        all_atoms: bool = False,
     ) -> None:
         if rows is None:
             where = {ident: i for i, ident in enumerate(table.ids)}
@@ -89,6 +107,26 @@ class Batcher:
             self.targets.append(
                 torch.tensor([float(record.atoms.get(a, -1)) for a in atoms], dtype=torch.float32)
             )
+        pairs = zip(self.records, self.scenes, strict=True)
+        self.every = [self._every(r, scene) for r, scene in pairs] if all_atoms else None
+
+    def _every(self, record: Observation, scene: dict[str, str]) -> tuple[Tensor, Tensor, Tensor]:
+        """Predicate, objects and oracle value of every atom of ``record`` the manifest holds."""
+        names = list(scene)
+        pred, args, target = [], [], []
+        for p, (name, arity) in enumerate(self.model.program.perceived.items()):
+            for a in range(len(names)):
+                for b in range(len(names)) if arity == 2 else (-1,):
+                    atom = f"{name}({names[a]},{names[b]})" if arity == 2 else f"{name}({names[a]})"
+                    if a != b and atom in record.atoms:
+                        pred.append(p)
+                        args.append((a, b))
+                        target.append(float(record.atoms[atom]))
+        return (
+            torch.tensor(pred, dtype=torch.long),
+            torch.tensor(args, dtype=torch.long).reshape(-1, 2),
+            torch.tensor(target, dtype=torch.float32),
+        )
 
     def __len__(self) -> int:
         return len(self.records)
@@ -106,8 +144,24 @@ class Batcher:
         unary = t.unary.index_select(0, objects)
         crops = t.crops.index_select(0, objects) if t.crops is not None else None
         start = torch.cumsum(sizes, 0) - sizes
-        args = batch.atom_args
-        scene = batch.atom_scene
+        pair = self._pairs(batch.atom_scene, batch.atom_args, rows, local, start)
+        target = torch.cat([self.targets[i] for i in idx]) if idx else torch.zeros(0)
+        every = None
+        if self.every is not None and idx:
+            parts = [self.every[i] for i in idx]
+            pred, args, every_target = (torch.cat(t) for t in zip(*parts, strict=True))
+            lengths = torch.tensor([len(self.every[i][0]) for i in idx], dtype=torch.long)
+            scene = torch.repeat_interleave(torch.arange(len(idx)), lengths)
+            every_pair = self._pairs(scene, args, rows, local, start)
+            every = EveryAtom(sizes, scene, pred, args, every_pair, every_target)
+        return Step(batch, unary, pair, self.y[index], self.m[index], target, index, crops, every)
+
+    def _pairs(
+        self, scene: Tensor, args: Tensor, rows: Tensor, local: Tensor, start: Tensor
+    ) -> Tensor:
+        """The table's pair features of atoms over objects ``args`` (within their ``scene`` of
+        the batch; a unary atom's object twice)."""
+        t = self.table
         record = rows[scene]
         a = local[(start[scene] + args[:, 0]).clamp(min=0)] if len(local) else args[:, 0]
         if args.shape[1] > 1:
@@ -116,6 +170,4 @@ class Batcher:
             b = torch.where(b_arg >= 0, b, a)
         else:
             b = a
-        pair = t.pair.index_select(0, t.pair_start[record] + a * t.count[record] + b)
-        target = torch.cat([self.targets[i] for i in idx]) if idx else torch.zeros(0)
-        return Step(batch, unary, pair, self.y[index], self.m[index], target, index, crops)
+        return t.pair.index_select(0, t.pair_start[record] + a * t.count[record] + b)

@@ -169,9 +169,16 @@ def step_loss(
     if sparsity and len(logits):
         loss = loss + sparsity * logits.sigmoid().mean()
     if predicate_labels == "all":
-        known = step.atom_target >= 0
+        atom_logits, target = logits, step.atom_target
+        if step.every is not None:  # every atom of the records, not only those the rules read
+            e = step.every
+            atom_logits = model.atom_logits(
+                e.counts, e.scene, e.pred, e.args, step.unary, e.pair, step.crops
+            )
+            target = e.target
+        known = target >= 0
         if known.any():
-            loss = loss + F.binary_cross_entropy_with_logits(logits[known], step.atom_target[known])
+            loss = loss + F.binary_cross_entropy_with_logits(atom_logits[known], target[known])
     return loss, rule_logits
 
 
@@ -182,7 +189,7 @@ def _accuracy(rule_logits: torch.Tensor, step: Step) -> tuple[float, float]:
 
 def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, float, float]:
     """Mean loss (rule labels only), rule accuracy and accuracy over the atoms with an oracle
-    value, over a batcher's records."""
+    value (every atom of the records where the batcher holds them), over a batcher's records."""
     loss_sum = correct = total = atoms_right = atoms = 0.0
     with torch.no_grad():
         for index in torch.arange(len(batcher)).split(size):
@@ -191,9 +198,17 @@ def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, f
             c, n = _accuracy(rule_logits, step)
             loss_sum += float(loss) * n
             correct, total = correct + c, total + n
-            known = step.atom_target >= 0
-            logits = model.logits(step.batch, step.unary, step.pair, step.crops)[known]
-            atoms_right += float(((logits > 0).float() == step.atom_target[known]).sum())
+            if step.every is not None:
+                e = step.every
+                logits = model.atom_logits(
+                    e.counts, e.scene, e.pred, e.args, step.unary, e.pair, step.crops
+                )
+                target = e.target
+            else:
+                logits = model.logits(step.batch, step.unary, step.pair, step.crops)
+                target = step.atom_target
+            known = target >= 0
+            atoms_right += float(((logits[known] > 0).float() == target[known]).sum())
             atoms += float(known.sum())
     return loss_sum / max(total, 1.0), correct / max(total, 1.0), atoms_right / max(atoms, 1.0)
 
@@ -248,8 +263,9 @@ def train_model(
     if not train:
         raise ValueError("no training records left after the exclusions and the validation group")
     table = concat_tables(tables)
-    train_batcher = Batcher(model, train, table)
-    val_batcher = Batcher(model, val, table) if val else None
+    every = config.predicate_labels == "all"  # every atom of the records, not only the rules'
+    train_batcher = Batcher(model, train, table, all_atoms=every)
+    val_batcher = Batcher(model, val, table, all_atoms=every) if val else None
     everything = train_batcher.batch(torch.arange(len(train)))
     binary = everything.batch.atom_args[:, -1] >= 0
     model.heads.unary_norm.fit(everything.unary)
