@@ -94,6 +94,7 @@ def test_train_and_evaluate_commands(data, tmp_path, capsys):
         "all_active_rules",
         "predicates",
         "pivotal_predicates",
+        "every_predicates",
         "calibration",
     }
     assert set(metrics["tasks"]) == {"close", "above"}
@@ -104,6 +105,9 @@ def test_train_and_evaluate_commands(data, tmp_path, capsys):
     relevant, pivotal = metrics["predicates"], metrics["pivotal_predicates"]
     assert all(pivotal[p]["n"] <= relevant[p]["n"] for p in relevant)
     assert 0 < pivotal["close"]["n"] < relevant["close"]["n"]
+    every = metrics["every_predicates"]
+    assert all(relevant[p]["n"] <= every[p]["n"] for p in relevant)  # every pair, read or not
+    assert every["close"]["n"] > 2 * relevant["close"]["n"]
     assert 0.0 <= metrics["calibration"]["ece"] <= 1.0
     assert main(["evaluate", "--model", str(out), "--data", str(data)]) == 0
     shown = capsys.readouterr().out

@@ -48,13 +48,13 @@ def markdown(metrics: dict) -> str:
         lines.append(f"| {name} | " + " | ".join(str(row[k]) for k in keys) + " |")
     lines += [
         "",
-        "| predicate | relevant accuracy | n | pivotal accuracy | n |",
-        "|---|---|---|---|---|",
+        "| predicate | relevant accuracy | n | pivotal accuracy | n | every atom's accuracy | n |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, row in metrics["predicates"].items():
-        pivotal = metrics["pivotal_predicates"][name]
+        scores = [row, metrics["pivotal_predicates"][name], metrics["every_predicates"][name]]
         lines.append(
-            f"| {name} | {row['accuracy']} | {row['n']} | {pivotal['accuracy']} | {pivotal['n']} |"
+            f"| {name} | " + " | ".join(f"{s['accuracy']} | {s['n']}" for s in scores) + " |"
         )
     lines += ["", f"expected calibration error of the rule values: {metrics['calibration']['ece']}"]
     return "\n".join(lines)

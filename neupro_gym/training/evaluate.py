@@ -14,6 +14,8 @@ the relevant atoms, and the calibration of the rule values.
   atom can be relevant and never pivotal: ``close(cabinet0, person0)`` occurs in the grounding
   ``held(cabinet0), close(cabinet0, person0)``, but no scene holds a cabinet, so no label ever
   depends on it and only the prior decides it.
+- ``every_predicates[p]``: the same over *every* atom of the records (the predicate over every
+  pair of objects, read by a rule or not): where a new rule may read it.
 - ``calibration["ece"]``: expected calibration error of the active rule values (10 equal-width
   bins), since agents read them as costs.
 
@@ -24,7 +26,8 @@ refused, naming the rules that disagree; :func:`relabel` gives the records label
 
 >>> metrics = evaluate_model(model, "data/fresh")  # doctest: +SKIP
 >>> sorted(metrics)  # doctest: +SKIP
-['all_active_rules', 'all_tasks', 'calibration', 'pivotal_predicates', 'predicates', 'tasks']
+['all_active_rules', 'all_tasks', 'calibration', 'every_predicates', 'pivotal_predicates',
+ 'predicates', 'tasks']
 """
 
 from __future__ import annotations
@@ -182,7 +185,7 @@ def score_records(
         check_labels(records, model.program, str(dataset.folder))
     model.eval()
     table = feature_table(dataset, model, records, progress=progress)
-    batcher = Batcher(model, records, table)
+    batcher = Batcher(model, records, table, all_atoms=True)
     p, atom_values = predict_records(model, batcher)
     return list(records), batcher, p, atom_values
 
@@ -196,14 +199,27 @@ def _predicates(model, batcher: Batcher, values: Tensor) -> dict[str, dict]:
     known = target >= 0
     correct = (values >= 0.5) == (target > 0.5)
     pivotal = pivotal_atoms(model.reasoner, step.batch, (target > 0.5).float(), step.m.bool())
-    out: dict[str, dict] = {"predicates": {}, "pivotal_predicates": {}}
+    out: dict[str, dict] = {}
     for key, among in (("predicates", known), ("pivotal_predicates", known & pivotal)):
-        for i, name in enumerate(model.program.perceived):
-            sel = (pred == i) & among
-            n = int(sel.sum())
-            accuracy = round(int(correct[sel].sum()) / n, 4) if n else None
-            out[key][name] = {"accuracy": accuracy, "n": n}
+        out[key] = _per_predicate(model, pred, correct, among)
+    if step.every is not None:
+        e = step.every
+        with torch.no_grad():
+            logits = model.atom_logits(
+                e.counts, e.scene, e.pred, e.args, step.unary, e.pair, step.crops
+            )
+        every_correct = (logits > 0) == (e.target > 0.5)
+        out["every_predicates"] = _per_predicate(model, e.pred, every_correct, e.target >= 0)
     return out
+
+
+def _per_predicate(model, pred: Tensor, correct: Tensor, among: Tensor) -> dict[str, dict]:
+    scores = {}
+    for i, name in enumerate(model.program.perceived):
+        sel = (pred == i) & among
+        n = int(sel.sum())
+        scores[name] = {"accuracy": round(int(correct[sel].sum()) / n, 4) if n else None, "n": n}
+    return scores
 
 
 def pivotal_atoms(reasoner, batch, truth: Tensor, active: Tensor) -> Tensor:
