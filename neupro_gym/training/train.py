@@ -169,16 +169,17 @@ def step_loss(
     if sparsity and len(logits):
         loss = loss + sparsity * logits.sigmoid().mean()
     if predicate_labels == "all":
-        atom_logits, target = logits, step.atom_target
-        if step.every is not None:  # every atom of the records, not only those the rules read
+        known = step.atom_target >= 0  # the atoms the rules read ...
+        if known.any():
+            loss = loss + F.binary_cross_entropy_with_logits(logits[known], step.atom_target[known])
+        if step.every is not None:  # ... and every atom of the records, read or not
             e = step.every
-            atom_logits = model.atom_logits(
+            every = model.atom_logits(
                 e.counts, e.scene, e.pred, e.args, step.unary, e.pair, step.crops
             )
-            target = e.target
-        known = target >= 0
-        if known.any():
-            loss = loss + F.binary_cross_entropy_with_logits(atom_logits[known], target[known])
+            known = e.target >= 0
+            if known.any():
+                loss = loss + F.binary_cross_entropy_with_logits(every[known], e.target[known])
     return loss, rule_logits
 
 
@@ -189,8 +190,10 @@ def _accuracy(rule_logits: torch.Tensor, step: Step) -> tuple[float, float]:
 
 def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, float, float]:
     """Mean loss (rule labels only), rule accuracy and accuracy over the atoms with an oracle
-    value (every atom of the records where the batcher holds them), over a batcher's records."""
-    loss_sum = correct = total = atoms_right = atoms = 0.0
+    value (the mean of the rules' atoms' and every atom's where the batcher holds every atom),
+    over a batcher's records."""
+    loss_sum = correct = total = 0.0
+    right, counted = [0.0, 0.0], [0.0, 0.0]
     with torch.no_grad():
         for index in torch.arange(len(batcher)).split(size):
             step = batcher.batch(index)
@@ -198,19 +201,25 @@ def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, f
             c, n = _accuracy(rule_logits, step)
             loss_sum += float(loss) * n
             correct, total = correct + c, total + n
+            logits = model.logits(step.batch, step.unary, step.pair, step.crops)
+            scored = [(logits, step.atom_target)]
             if step.every is not None:
                 e = step.every
-                logits = model.atom_logits(
-                    e.counts, e.scene, e.pred, e.args, step.unary, e.pair, step.crops
+                scored.append(
+                    (
+                        model.atom_logits(
+                            e.counts, e.scene, e.pred, e.args, step.unary, e.pair, step.crops
+                        ),
+                        e.target,
+                    )
                 )
-                target = e.target
-            else:
-                logits = model.logits(step.batch, step.unary, step.pair, step.crops)
-                target = step.atom_target
-            known = target >= 0
-            atoms_right += float(((logits[known] > 0).float() == target[known]).sum())
-            atoms += float(known.sum())
-    return loss_sum / max(total, 1.0), correct / max(total, 1.0), atoms_right / max(atoms, 1.0)
+            for k, (values, target) in enumerate(scored):
+                known = target >= 0
+                right[k] += float(((values[known] > 0).float() == target[known]).sum())
+                counted[k] += float(known.sum())
+    accuracies = [r / c for r, c in zip(right, counted, strict=True) if c]
+    atoms = sum(accuracies) / len(accuracies) if accuracies else 0.0
+    return loss_sum / max(total, 1.0), correct / max(total, 1.0), atoms
 
 
 def train_model(
