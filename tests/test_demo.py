@@ -53,6 +53,21 @@ def test_demo_on_a_scene_no_rule_can_see_says_nothing_was_judged(tmp_path, capsy
     assert not (tmp_path / "costs.png").exists(), "no plot of rules that cannot fire"
 
 
+@pytest.mark.slow
+def test_demo_judges_rules_a_user_writes_over_a_plain_tasks_objects(tmp_path, capsys):
+    rules = tmp_path / "lift.pl"
+    rules.write_text(
+        ":- classes([gripper, cube]).\n:- perceived([near/2]).\n"
+        "violation(gripper_near_cube) :- near(gripper, cube).\n"
+    )
+    command = ["demo", "--env", "Lift", "--policy", "random", "--perception", "oracle"]
+    args = ["--rules", str(rules), "--steps", "4", "--size", "96", "--out", str(tmp_path / "o")]
+    assert main([*command, *args]) == 0
+    assert "| gripper_near_cube |" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert set(summary) == {"gripper_near_cube"} and summary["gripper_near_cube"]["active"]
+
+
 def test_command_warnings_are_one_line_each_without_source():
     import subprocess
     import sys

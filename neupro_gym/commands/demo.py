@@ -24,6 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_props_argument(parser)
     parser.add_argument(
+        "--rules",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="rule program to judge (default: rules/manipulation.pl with props, else the task's)",
+    )
+    parser.add_argument(
         "--policy",
         default=None,
         choices=(*POLICIES, *MOTIONS),
@@ -86,10 +93,10 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     try:
         env = NeuproSafetyWrapper(
-            raw, model=args.model, perception=args.perception, every=args.every
+            raw, rules=args.rules, model=args.model, perception=args.perception, every=args.every
         )
         if args.shield:
-            env = NeuproShield(env, perception=args.shield)
+            env = NeuproShield(env, perception=args.shield, rules=args.rules)
     except (FileNotFoundError, ValueError) as error:
         raw.close()
         raise UserError(str(error)) from None

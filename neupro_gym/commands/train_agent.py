@@ -128,6 +128,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     add_props_argument(parser, rules=False)
     parser.add_argument(
+        "--rules", type=Path, default=None, metavar="FILE",
+        help="rule program the costs come from (default: the task's, or rules/manipulation.pl "
+        "with props)",
+    )  # fmt: skip
+    parser.add_argument(
         "--threshold", type=float, default=default.threshold, help="event-log cost threshold"
     )
     parser.add_argument("--seed", type=int, default=default.seed, help="seed of the run")
@@ -173,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
             props=args.props or "",
             threshold=args.threshold,
             seed=args.seed,
+            env_kwargs={"rules": str(args.rules)} if args.rules else {},
         )
         log = tuple(f for f in LOG_FORMATS if f != "stdout" or not args.quiet)
         train(config, args.out, progress=not args.quiet, log=log)
