@@ -5,6 +5,8 @@ exclude_docs: |
   hooks/
 site_dir: build/site
 strict: true
+extra_css:
+  - stylesheets/extra.css
 theme:
   name: material
   features:
