@@ -107,7 +107,8 @@ class RecordImages:
         meta, folder = dataset.meta, dataset.folder
         program = parse_program(meta["program"], f"{folder}/dataset.json")
         cameras = tuple(meta["config"]["cameras"])
-        classes = program.classes
+        shown = {o["class"] for observation in observations for o in observation.objects}
+        classes = tuple(c for c in program.classes if c in shown)  # a mask per class shown
         if not observations:
             raise ValueError(f"{folder}: no observations to load")
         pixels = torch.empty(
