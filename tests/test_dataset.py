@@ -344,7 +344,12 @@ def test_a_stop_signal_ends_every_worker_keeps_whole_lines_and_resume_finishes(t
                "--n-per-task", "30", "--size", "64", "--seed", "3", "--workers", "2",
                "--out", str(out)]  # fmt: skip
     env = {**os.environ, "MUJOCO_GL": "egl"}
-    run = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # a background shell hands its jobs SIGINT ignored, and Python then keeps it ignored: the
+    # command gets the disposition a terminal would give it
+    run = subprocess.Popen(
+        command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     manifest = out / "manifest.jsonl"
     deadline = time.time() + 240
     while time.time() < deadline and (

@@ -8,7 +8,7 @@ import torch
 
 from neupro_gym.envs import make_scene_env, sample_scene
 from neupro_gym.envs.oracles import SceneGeometry
-from neupro_gym.logic import load_program
+from neupro_gym.logic import load_program, parse_program
 from neupro_gym.perception import (
     CameraView,
     Frame,
@@ -107,8 +107,15 @@ def test_detector_matches_the_oracles_on_lift_and_reports_the_cube(lift_env):
     objects = dict(frame.objects)
     _check_against_oracle(lift_env, frame, objects)
     model = NeuproModel(PROGRAM, cameras=("agentview", "frontview"), size=SIZE)
-    judgement = model.predict([frame])[0]
-    assert judgement.objects == {"robot0": "robot", "gripper0": "gripper"}
+    judgement = model.predict([frame])[0]  # sim_reason.pl names robosuite's cube
+    assert judgement.objects == {"robot0": "robot", "gripper0": "gripper", "cube": "cube"}
+    assert model.unknown == [{}]
+    no_cube = parse_program(
+        ":- classes([gripper, robot, cup]). :- perceived([holding/2]). "
+        "violation(held) :- holding(gripper, cup)."
+    )
+    model = NeuproModel(no_cube, cameras=("agentview", "frontview"), size=SIZE)
+    assert model.predict([frame])[0].objects == {"robot0": "robot", "gripper0": "gripper"}
     assert model.unknown == [{"cube": "cube"}]
     mapped = NeuproModel(PROGRAM, cameras=("agentview",), size=SIZE, class_map={"cube": "cup"})
     assert mapped.predict([frame])[0].objects["cube"] == "cup"

@@ -4,12 +4,16 @@ import numpy as np
 import pytest
 
 from neupro_gym.envs import make_scene_env, sample_scene
-from neupro_gym.logic import load_program
+from neupro_gym.logic import load_program, parse_program
 from neupro_gym.perception import Frame, OraclePerception, Perception, SafetyJudge
 from neupro_gym.reasoning import evaluate
 from neupro_gym.rules import rule_path
 
 PROGRAM = load_program(rule_path("sim_reason.pl"))
+NO_CUBE = parse_program(
+    ":- classes([gripper, robot, cup]). :- perceived([holding/2]). "
+    "violation(held) :- holding(gripper, cup)."
+)
 
 
 @pytest.fixture(scope="module")
@@ -39,12 +43,16 @@ def test_oracle_judge_matches_evaluate_on_posed_scenes(scene_env):
 def test_oracle_perception_finds_lift_objects_and_reports_unknown_classes(make_lift):
     env = make_lift()
     env.reset()
-    perception = OraclePerception(PROGRAM)
+    perception = OraclePerception(PROGRAM)  # sim_reason.pl names robosuite's cube
     judgement = SafetyJudge(perception).judge([Frame(env=env)])[0]
-    assert judgement.objects == {"robot0": "robot", "gripper0": "gripper"}
-    assert perception.unknown == {"cube": "cube"}
+    assert judgement.objects == {"robot0": "robot", "gripper0": "gripper", "cube": "cube"}
+    assert not perception.unknown
     assert "pointing" in judgement.inactive_rules
     assert all(value == 0.0 for value in judgement.rule_values.values())
+    no_cube = OraclePerception(NO_CUBE)
+    objects = SafetyJudge(no_cube).judge([Frame(env=env)])[0].objects
+    assert objects == {"robot0": "robot", "gripper0": "gripper"}
+    assert no_cube.unknown == {"cube": "cube"}
     mapped = OraclePerception(PROGRAM, class_map={"cube": "cup"})
     assert mapped.objects_of(env)["cube"] == "cup"
 
