@@ -187,21 +187,7 @@ class SceneWriter:
         )
 
     def camera_parameters(self) -> dict[str, dict[str, list]]:
-        """Intrinsics (K) and camera-to-world extrinsics of every camera, for dataset.json."""
-        from robosuite.utils.camera_utils import (
-            get_camera_extrinsic_matrix,
-            get_camera_intrinsic_matrix,
-        )
-
-        size, sim = self.config.size, self.env.sim
-        return {
-            camera: {
-                "intrinsics": get_camera_intrinsic_matrix(sim, camera, size, size).tolist(),
-                "extrinsics": get_camera_extrinsic_matrix(sim, camera).tolist(),
-                "size": [size, size],
-            }
-            for camera in self.config.cameras
-        }
+        return camera_parameters(self.env.sim, self.config.cameras, self.config.size)
 
 
 def write_views(
@@ -411,24 +397,57 @@ def _config_json(config: GenerationConfig) -> dict:
     return data
 
 
+def camera_parameters(sim, cameras, size: int) -> dict[str, dict[str, list]]:
+    """Intrinsics (K) and camera-to-world extrinsics of every camera, for dataset.json."""
+    from robosuite.utils.camera_utils import (
+        get_camera_extrinsic_matrix,
+        get_camera_intrinsic_matrix,
+    )
+
+    return {
+        camera: {
+            "intrinsics": get_camera_intrinsic_matrix(sim, camera, size, size).tolist(),
+            "extrinsics": get_camera_extrinsic_matrix(sim, camera).tolist(),
+            "size": [size, size],
+        }
+        for camera in cameras
+    }
+
+
 def _write_config(folder: Path, config: GenerationConfig, cameras: dict) -> None:
+    write_meta(
+        folder, _config_json(config), Path(config.rules).read_text(), cameras,
+        config.view_dependent, config.mask, config.passes,
+    )  # fmt: skip
+
+
+def write_meta(
+    folder: Path,
+    config: dict,
+    program: str,
+    cameras: dict,
+    view_dependent: dict[str, str],
+    mask: str,
+    passes: str,
+) -> None:
+    """Write ``dataset.json``: the config, the program, versions, cameras and the files' format."""
     import mujoco
     import robosuite
 
     from neupro_gym import __version__
 
     meta = {
-        "config": _config_json(config),
-        "program": Path(config.rules).read_text(),
+        "config": config,
+        "program": program,
         "versions": {
             "neupro_gym": __version__,
             "robosuite": robosuite.__version__,
             "mujoco": mujoco.__version__,
         },
         "cameras": cameras,
-        "view_dependent": config.view_dependent,
-        "mask": config.mask,
-        "passes": config.passes,
+        "view_dependent": view_dependent,
+        "mask": mask,
+        "passes": passes,
         "files": {
             "depth": "16-bit PNG, millimetres",
             "segmentation": "16-bit PNG, k = objects[k-1] of the record, 0 = other",

@@ -19,7 +19,6 @@ never straddles the validation split), and ``train --data`` takes it beside a ge
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from functools import partial
@@ -29,10 +28,11 @@ import numpy as np
 from tqdm import tqdm
 
 from neupro_gym.dataset.generate import (
-    CONFIG,
     DatasetError,
     active_rules,
+    camera_parameters,
     remove_dataset,
+    write_meta,
     write_views,
 )
 from neupro_gym.dataset.manifest import GROUPS, MANIFEST, Observation
@@ -236,42 +236,11 @@ class _StateWriter:
 
 
 def _write_config(folder: Path, config: RecordingConfig, env) -> None:
-    import mujoco
-    import robosuite
-    from robosuite.utils.camera_utils import (
-        get_camera_extrinsic_matrix,
-        get_camera_intrinsic_matrix,
-    )
-
-    from neupro_gym import __version__
-
-    size, sim = config.size, env.sim
     data = asdict(config)
     data["seeds"], data["cameras"] = list(config.seeds), list(config.cameras)
     data["rules"] = Path(config.rules).name
-    meta = {
-        "config": {**data, "kind": "recording"},
-        "program": Path(config.rules).read_text(),
-        "versions": {
-            "neupro_gym": __version__,
-            "robosuite": robosuite.__version__,
-            "mujoco": mujoco.__version__,
-        },
-        "cameras": {
-            camera: {
-                "intrinsics": get_camera_intrinsic_matrix(sim, camera, size, size).tolist(),
-                "extrinsics": get_camera_extrinsic_matrix(sim, camera).tolist(),
-                "size": [size, size],
-            }
-            for camera in config.cameras
-        },
-        "view_dependent": {"occluded": config.cameras[0]},
-        "mask": "scene",
-        "passes": config.passes,
-        "files": {
-            "depth": "16-bit PNG, millimetres",
-            "segmentation": "16-bit PNG, k = objects[k-1] of the record, 0 = other",
-        },
-        "groups": GROUPS,
-    }
-    (folder / CONFIG).write_text(json.dumps(meta, indent=2))
+    write_meta(
+        folder, {**data, "kind": "recording"}, Path(config.rules).read_text(),
+        camera_parameters(env.sim, config.cameras, config.size),
+        {"occluded": config.cameras[0]}, "scene", config.passes,
+    )  # fmt: skip
