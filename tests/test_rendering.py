@@ -116,12 +116,15 @@ def test_collision_passes_label_the_same_objects_with_collision_geoms_only(lift)
     drawn = np.unique(ids[ids >= 0])
     assert len(drawn) and (lift.sim.model.geom_group[drawn] == 0).all()
     labels = {p: object_segmentation(v[1], geoms) for p, v in views.items()}
+    compared = 0
     for k, name in enumerate(registry, start=1):
         a, b = labels["visual"] == k, labels["collision"] == k
-        if a.sum() < 30:
+        if a.sum() < 100:  # the unseeded reset leaves the arm's edge of the view at ~50 pixels
             continue
+        compared += 1
         assert (a & b).sum() / (a | b).sum() > 0.8, name
         assert np.median(np.abs(views["visual"][0] - depth)[a & b]) < 0.01, name
+    assert compared, "no instance covers 100 pixels of agentview"
 
 
 def test_collision_passes_leave_the_envs_own_renders_as_they_were(lift):
