@@ -34,11 +34,12 @@ def make_lift():
 
 @pytest.fixture(scope="module")
 def rendered_lift():
-    """One reset Lift with an off-screen renderer per test module, closed after it."""
+    """One reset Lift (seeded: the same arm pose every run) with an off-screen renderer per test
+    module, closed after it."""
     import robosuite
 
     env = robosuite.make("Lift", robots="Panda", has_renderer=False,
-                         has_offscreen_renderer=True, use_camera_obs=False)  # fmt: skip
+                         has_offscreen_renderer=True, use_camera_obs=False, seed=0)  # fmt: skip
     env.reset()
     yield env
     env.close()
