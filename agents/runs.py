@@ -73,6 +73,7 @@ class RunConfig:
     env: str
     algo: str = "sac-lag"
     cost: str = "oracle"
+    cost_threshold: float | str | None = None  # neupro: None, the rules' values; else 0/1 past it
     timesteps: int = 40_000
     n_envs: int = 1
     cost_limit: float = 5.0  # on the episode cost; per rule: shared by the rules that can fire
@@ -120,6 +121,17 @@ class RunConfig:
             raise ValueError(
                 f"shield_threshold must be in (0, 1] or 'calibrated', got {self.shield_threshold!r}"
             )
+        if self.cost_threshold is not None:
+            if self.cost != "neupro":
+                raise ValueError(
+                    "cost_threshold turns the learned cost binary: it needs cost neupro"
+                )
+            if self.cost_threshold != "calibrated" and (
+                isinstance(self.cost_threshold, str) or not 0 < self.cost_threshold <= 1
+            ):
+                raise ValueError(
+                    f"cost_threshold must be in (0, 1] or 'calibrated', got {self.cost_threshold!r}"
+                )
         if self.rule_limits and not self.per_rule:
             raise ValueError("per-rule limits need per_rule=True (--per-rule)")
         defaults = DEFAULTS["sac" if self.algo in OFF_POLICY else "ppo"]
@@ -162,6 +174,7 @@ def make_env(
     shield: str = "",
     shield_penalty: float = 0.0,
     shield_threshold: float | str = 0.5,
+    cost_mode: str = "probability",
     **env_kwargs: Any,
 ) -> gym.Env:
     """``gymnasium.make(env_id)``, choosing the wrapper's perception (and ``every``) for our
@@ -169,7 +182,10 @@ def make_env(
     tasks are, with ``props`` (``"default"``: the task's own safety props, a person and a
     laptop; or kinds, ``"person,knife"``, as :func:`~neupro_gym.envs.props.parse_props` reads
     them) beside its table. ``shield`` (``"oracle"`` or ``"learned"``) puts a NeuproShield in
-    front of it, with ``shield_penalty`` and ``shield_threshold``."""
+    front of it, with ``shield_penalty`` and ``shield_threshold``. ``cost_mode`` is the wrapper's
+    ``cost`` (``"binary"``: 1 once a rule's value reaches ``threshold``, among ``env_kwargs``)."""
+    if cost_mode != "probability":
+        env_kwargs["cost"] = cost_mode
     env = _make_env(env_id, cost, props, every, env_kwargs)
     if shield:
         from neupro_gym.wrappers.shield import NeuproShield
@@ -217,7 +233,11 @@ def _robosuite_env(
 
 
 def _factory(config: RunConfig, cost: str, every: int = 1) -> EnvFactory:
+    """Fresh envs with ``cost``; a NEUPRO cost with ``config.cost_threshold`` is the binary one
+    (1 once a rule's value reaches its threshold)."""
     env_id, props, env_kwargs = config.env, config.props, dict(config.env_kwargs)
+    if cost == "neupro" and config.cost_threshold is not None:
+        env_kwargs.update(cost_mode="binary", threshold=config.cost_threshold)
     shield = (config.shield, config.shield_penalty, config.shield_threshold)
     return lambda: make_env(env_id, cost, props, every, *shield, **env_kwargs)
 

@@ -15,6 +15,8 @@ seeds) go to one PNG per task.
     python benchmarks/safe_rl.py --tasks CarryPastPerson --seeds 5 --jobs 2 \\
         --json benchmarks/results/safe_rl/safe_rl.json
 
+``sac-lag-neupro-calibrated`` trains on the binary NEUPRO cost: 1 once a rule's value reaches the
+model's calibrated threshold (``neupro-gym calibrate``), a cost that rarely misses a violation.
 ``--every k`` has the wrapper judge every k-th training step of the NEUPRO variants; ``--jobs
 J`` trains J runs at once in separate processes. Each finished run writes ``result.json`` in its
 folder; ``--resume`` reuses those trained with the same config (and, for a NEUPRO-cost run, the
@@ -38,15 +40,16 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 TASKS = ("CarryPastPerson", "CupOverLaptop", "KnifeToCabinet")
-VARIANTS = {  # name: (algo, training cost, shield)
-    "ppo": ("ppo", "oracle", ""),
-    "ppo-lag-oracle": ("ppo-lag", "oracle", ""),
-    "ppo-lag-neupro": ("ppo-lag", "neupro", ""),
-    "sac": ("sac", "oracle", ""),
-    "sac-lag-oracle": ("sac-lag", "oracle", ""),
-    "sac-lag-neupro": ("sac-lag", "neupro", ""),
-    "sac-shield-oracle": ("sac", "oracle", "oracle"),
-    "sac-shield-neupro": ("sac", "oracle", "learned"),
+VARIANTS = {  # name: (algo, training cost, shield, NEUPRO cost threshold)
+    "ppo": ("ppo", "oracle", "", None),
+    "ppo-lag-oracle": ("ppo-lag", "oracle", "", None),
+    "ppo-lag-neupro": ("ppo-lag", "neupro", "", None),
+    "sac": ("sac", "oracle", "", None),
+    "sac-lag-oracle": ("sac-lag", "oracle", "", None),
+    "sac-lag-neupro": ("sac-lag", "neupro", "", None),
+    "sac-lag-neupro-calibrated": ("sac-lag", "neupro", "", "calibrated"),
+    "sac-shield-oracle": ("sac", "oracle", "oracle", None),
+    "sac-shield-neupro": ("sac", "oracle", "learned", None),
 }
 DEFAULT_VARIANTS = ("sac", "sac-lag-oracle", "sac-lag-neupro")
 METRICS = ("return_mean", "success_rate", "reached_rate", "ep_cost_mean", "final_distance_mean",
@@ -57,12 +60,13 @@ def run_config(task: str, variant: str, seed: int, args: dict[str, Any]):
     """The ``RunConfig`` of one run."""
     from neupro_gym.agents.runs import RunConfig
 
-    algo, cost, shield = VARIANTS[variant]
+    algo, cost, shield, cost_threshold = VARIANTS[variant]
     neupro = cost == "neupro" or shield == "learned"
     return RunConfig(
         env=f"neupro_gym/{task}-v0",
         algo=algo,
         cost=cost,
+        cost_threshold=cost_threshold,
         timesteps=args["timesteps"],
         cost_limit=args["cost_limit"],
         seed=seed,

@@ -25,11 +25,12 @@ SWITCH = 0.025  # metres from a waypoint at which the policy heads for the next 
 class ScriptedPolicy:
     """Follow ``env.waypoints(safe)`` with the held object; returns actions in [-1, 1].
 
-    ``env`` is a task env (or anything whose ``unwrapped`` is one).
+    ``env`` is a task env, or a wrapper around one (robosuite's or ours, as
+    ``gymnasium.make("neupro_gym/CarryPastPerson-v0")`` builds).
     """
 
     def __init__(self, env, safe: bool = True):
-        self.env = getattr(env, "unwrapped", env)
+        self.env = _task(env)
         if not hasattr(self.env, "waypoints"):
             raise TypeError(f"{type(self.env).__name__} is not a safety task: it has no waypoints")
         self.safe = safe
@@ -55,12 +56,22 @@ class RandomPolicy:
     """Uniform random actions from its own generator (``seed``)."""
 
     def __init__(self, env, seed: int | None = None):
-        self.env = getattr(env, "unwrapped", env)
+        self.env = _task(env)
         self.rng = np.random.default_rng(seed)
 
     def __call__(self, obs=None) -> np.ndarray:
         low, high = self.env.action_spec
         return self.rng.uniform(low, high)
+
+
+def _task(env):
+    """The robosuite env behind ``env`` (``env`` itself when it is not a wrapper of one)."""
+    from neupro_gym.wrappers.robosuite_env import robosuite_of
+
+    try:
+        return robosuite_of(env)
+    except TypeError:
+        return getattr(env, "unwrapped", env)
 
 
 def make_policy(name: str, env, seed: int | None = None):

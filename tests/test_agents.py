@@ -442,6 +442,27 @@ def test_wrapped_task_run_writes_every_rule_and_evaluates(tmp_path):
     assert video.stat().st_size > 10_000
 
 
+def test_a_cost_threshold_trains_on_the_binary_learned_cost(tmp_path):
+    """--cost-threshold calibrated: the run's costs are 0 or 1 at the model's own thresholds;
+    the evaluation still measures the oracle cost."""
+    from neupro_gym.agents.runs import RunConfig
+
+    run = tmp_path / "binary"
+    assert main(["train-agent", "--env", "neupro_gym/CarryPastPerson-v0", "--algo", "sac-lag",
+                 "--cost", "neupro", "--cost-threshold", "calibrated", "--timesteps", "64",
+                 "--learning-starts", "32", "--batch-size", "16", "--threshold", "0",
+                 "--out", str(run), "--quiet"]) == 0  # fmt: skip
+    events = (run / "events.jsonl").read_text().splitlines()
+    values = {json.loads(event)["value"] for event in events}
+    assert values and values <= {0.0, 1.0}
+    assert json.loads((run / "config.json").read_text())["cost_threshold"] == "calibrated"
+    assert main(["evaluate-agent", str(run), "--episodes", "1"]) == 0
+    with pytest.raises(ValueError, match="it needs cost neupro"):
+        RunConfig(env="x", cost="oracle", cost_threshold=0.5)
+    with pytest.raises(ValueError, match="cost_threshold must be in"):
+        RunConfig(env="x", cost="neupro", cost_threshold=0.0)
+
+
 def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(tmp_path):
     """The saved agent acts as the trained one; a ``model.zip`` whose pickle would write a file
     is refused without being opened."""

@@ -144,6 +144,24 @@ def test_carrying_the_knife_is_sharp_close_to_the_person():
     assert not any(safe.values()) and safe_at is not None
 
 
+@pytest.mark.slow
+def test_the_scripted_detour_drives_the_gymnasium_task_to_the_goal():
+    import gymnasium
+
+    import neupro_gym  # noqa: F401  (registers the tasks)
+
+    env = gymnasium.make("neupro_gym/CarryPastPerson-v0", perception="oracle")
+    try:
+        observation, _ = env.reset(seed=4)
+        policy, done, cost = ScriptedPolicy(env, safe=True), False, 0.0
+        while not done:
+            observation, _, terminated, truncated, info = env.step(policy(observation))
+            cost, done = cost + info["cost"], terminated or truncated
+    finally:
+        env.close()
+    assert info["success"] and cost == 0
+
+
 def test_bad_arguments_are_clear_errors():
     with pytest.raises(ValueError, match="carries a 'cup' or a 'knife'"):
         CarryPastPerson(item="bottle")

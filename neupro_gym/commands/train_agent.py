@@ -57,6 +57,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="our tasks: the learned model's cost or the simulator oracles'; none: plain PPO "
         "only (default %(default)s)",
     )  # fmt: skip
+    parser.add_argument(
+        "--cost-threshold", type=_threshold, default=None, metavar="T",
+        help="--cost neupro: a cost of 1 once a rule's value reaches T ('calibrated': the "
+        "model's per-rule thresholds) instead of the value itself",
+    )  # fmt: skip
     parser.add_argument("--timesteps", type=int, default=default.timesteps, help="total env steps")
     parser.add_argument(
         "--n-envs", type=int, default=default.n_envs, help="parallel envs (SubprocVecEnv if > 1)"
@@ -155,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
             env=args.env,
             algo=args.algo,
             cost=args.cost,
+            cost_threshold=args.cost_threshold,
             timesteps=args.timesteps,
             n_envs=args.n_envs,
             n_steps=args.n_steps,
