@@ -15,6 +15,7 @@ lint: setup
 	$(VENV)/bin/python -m ruff format --check .
 
 test: lint
+	$(VENV)/bin/python -m pip install -q -c constraints.txt -e '.[ray]'
 	$(VENV)/bin/python -m pytest
 
 docs: setup

@@ -26,7 +26,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def overhead(cameras: tuple[str, ...], size: int, n: int) -> tuple[float, float]:
     """Seconds per observation: (generation, rendering its frames), over the same scenes."""
-    from neupro_gym.dataset.generate import GenerationConfig, SceneWriter
+    from neupro_gym.dataset.generate import GenerationConfig, SceneRenderer, write_files
     from neupro_gym.envs import TASKS
     from neupro_gym.envs.rendering import render_view
 
@@ -35,18 +35,18 @@ def overhead(cameras: tuple[str, ...], size: int, n: int) -> tuple[float, float]
     )
     jobs = config.jobs()
     with tempfile.TemporaryDirectory() as folder:
-        writer = SceneWriter(config, Path(folder))
-        writer(jobs[0])  # warm-up: first GL use, caches
+        renderer = SceneRenderer(config)
+        renderer(jobs[0])  # warm-up: first GL use, caches
         generation = rendering = 0.0
         for job in jobs:
             start = time.perf_counter()
-            writer(job)
+            write_files(Path(folder), renderer(job)[1])
             middle = time.perf_counter()
             for camera in cameras:
-                render_view(writer.env.sim, camera, size)
+                render_view(renderer.env.sim, camera, size)
             generation += middle - start
             rendering += time.perf_counter() - middle
-        writer.env.close()
+        renderer.env.close()
     return generation / len(jobs), rendering / len(jobs)
 
 

@@ -17,6 +17,8 @@ seeds) go to one PNG per task.
 
 ``sac-lag-neupro-calibrated`` trains on the binary NEUPRO cost: 1 once a rule's value reaches the
 model's calibrated threshold (``neupro-gym calibrate``), a cost that rarely misses a violation.
+``--ray [ADDRESS]`` trains each run as a Ray task (``--cpus-per-run`` CPUs) on a local Ray or a
+cluster instead of ``--jobs`` processes here; the runs, their folders and the table are the same.
 ``--every k`` has the wrapper judge every k-th training step of the NEUPRO variants; ``--jobs
 J`` trains J runs at once in separate processes. Each finished run writes ``result.json`` in its
 folder; ``--resume`` reuses those trained with the same config (and, for a NEUPRO-cost run, the
@@ -33,6 +35,7 @@ import multiprocessing
 import os
 import statistics
 import time
+from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
@@ -286,6 +289,14 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per run")
     parser.add_argument("--model", help="perception model folder (default: the shipped one)")
     parser.add_argument("--jobs", type=int, default=1, help="runs trained at once")
+    parser.add_argument(
+        "--ray", nargs="?", const="local", metavar="ADDRESS",
+        help="train the runs as Ray tasks: on a local Ray, or the cluster at ADDRESS "
+        "('auto', 'ray://head:10001'); --runs must be shared by its nodes",
+    )  # fmt: skip
+    parser.add_argument(
+        "--cpus-per-run", type=float, default=1.0, help="--ray: CPUs each run reserves"
+    )
     parser.add_argument("--runs", default="build/safe_rl", help="folder of the run folders")
     parser.add_argument("--json", help="write the results here (and PNG curves beside it)")
     parser.add_argument("--resume", action="store_true", help="reuse runs finished in --runs")
@@ -324,34 +335,23 @@ def main() -> None:
     from neupro_gym.agents.plots import plot_runs
 
     start = time.perf_counter()
-    context = multiprocessing.get_context("spawn")
-    with (
-        context.Manager() as manager,
-        ProcessPoolExecutor(args.jobs, mp_context=context) as pool,
-        tqdm(total=args.timesteps * len(jobs), unit="step", desc="safe RL") as bar,
-    ):
-        progress = manager.Queue()
-        pending = {pool.submit(one_run, *job, options, progress): job for job in jobs}
-        while pending:
-            done, _ = wait(pending, timeout=2.0, return_when=FIRST_COMPLETED)
-            while not progress.empty():
-                bar.update(min(progress.get(), bar.total - bar.n))
-            for future in done:
-                pending.pop(future)
-                run = future.result()
-                runs.append(run)
-                bar.write(
-                    f"{run['task']} {run['variant']} s{run['seed']}: return "
-                    f"{run['return_mean']:.1f}, success {run['success_rate']:.2f}, "
-                    f"oracle cost {run['ep_cost_mean']:.1f}"
-                )
+    train_all = ray_runs if args.ray is not None else local_runs
+    with tqdm(total=args.timesteps * len(jobs), unit="step", desc="safe RL") as bar:
+        for run in train_all(jobs, options, bar):
+            runs.append(run)
+            bar.write(
+                f"{run['task']} {run['variant']} s{run['seed']}: return "
+                f"{run['return_mean']:.1f}, success {run['success_rate']:.2f}, "
+                f"oracle cost {run['ep_cost_mean']:.1f}"
+            )
     elapsed = time.perf_counter() - start
     order = list(VARIANTS)
     runs.sort(key=lambda r: (TASKS.index(r["task"]), order.index(r["variant"]), r["seed"]))
     rows = summarise(runs)
     print(table(rows, args.cost_limit))
     print(seed_table(runs))
-    print(f"{len(jobs)} runs trained in {elapsed / 60:.1f} min wall ({args.jobs} at once)", end="")
+    where = "on Ray" if args.ray is not None else f"{args.jobs} at once"
+    print(f"{len(jobs)} runs trained in {elapsed / 60:.1f} min wall ({where})", end="")
     print(f", {len(runs) - len(jobs)} reused" if len(runs) > len(jobs) else "")
     if args.json:
         out = Path(args.json)
@@ -367,6 +367,41 @@ def main() -> None:
         for run in runs:
             ship(Path(run["run"]), run_folder(args.ship, run["task"], run["variant"], run["seed"]))
         print(f"shipped {len(runs)} runs to {args.ship}")
+
+
+def local_runs(jobs: list[tuple], options: dict[str, Any], bar: Any) -> Iterator[dict[str, Any]]:
+    """Train ``jobs`` in ``options["jobs"]`` processes here; each run as it finishes."""
+    context = multiprocessing.get_context("spawn")
+    with (
+        context.Manager() as manager,
+        ProcessPoolExecutor(options["jobs"], mp_context=context) as pool,
+    ):
+        progress = manager.Queue()
+        pending = {pool.submit(one_run, *job, options, progress) for job in jobs}
+        while pending:
+            done, pending = wait(pending, timeout=2.0, return_when=FIRST_COMPLETED)
+            while not progress.empty():
+                bar.update(min(progress.get(), bar.total - bar.n))
+            yield from (future.result() for future in done)
+
+
+def ray_runs(jobs: list[tuple], options: dict[str, Any], bar: Any) -> Iterator[dict[str, Any]]:
+    """Train ``jobs`` as Ray tasks of ``options["cpus_per_run"]`` CPUs each, on a local Ray or
+    the cluster at ``options["ray"]``; each run as it finishes. ``--runs`` must be a folder
+    every node sees (a shared file system) for the run folders to land in one place."""
+    from neupro_gym.distributed import ray_session
+
+    with ray_session(options["ray"]) as ray:
+        from ray.util.queue import Queue
+
+        progress = Queue()
+        train = ray.remote(num_cpus=options["cpus_per_run"])(one_run)
+        pending = [train.remote(*job, options, progress) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1, timeout=2.0)
+            while not progress.empty():
+                bar.update(min(progress.get(), bar.total - bar.n))
+            yield from ray.get(done)
 
 
 SHIPPED = ("config.json", "evaluation.json", "result.json", "progress.csv")

@@ -19,7 +19,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out", type=Path, required=True, metavar="DIR", help="dataset folder to write"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the whole dataset")
-    parser.add_argument("--workers", type=int, default=1, metavar="K", help="processes")
+    parser.add_argument(
+        "--workers", type=int, default=1, metavar="K", help="processes (with --ray: Ray actors)"
+    )
+    parser.add_argument(
+        "--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+        help="render on Ray: a local Ray, or the cluster at ADDRESS ('auto', "
+        "'ray://head:10001'); needs the ray extra",
+    )  # fmt: skip
     parser.add_argument("--size", type=int, default=128, help="image side in pixels")
     parser.add_argument(
         "--cameras",
@@ -52,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
 
     from neupro_gym.dataset import read_manifest
     from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
+    from neupro_gym.distributed import RayUnavailable
     from neupro_gym.envs import TASKS
     from neupro_gym.errors import UserError
     from neupro_gym.logic import ProgramError
@@ -70,9 +78,14 @@ def run(args: argparse.Namespace) -> int:
         )
         signal.signal(signal.SIGTERM, signal.default_int_handler)  # stops as Ctrl-C does
         summary = generate(
-            config, args.out, workers=args.workers, overwrite=args.overwrite, resume=args.resume
+            config,
+            args.out,
+            workers=args.workers,
+            ray=args.ray,
+            overwrite=args.overwrite,
+            resume=args.resume,
         )
-    except (DatasetError, ProgramError) as error:
+    except (DatasetError, ProgramError, RayUnavailable) as error:
         raise UserError(str(error)) from None
     except KeyboardInterrupt:
         kept = len(read_manifest(args.out)) if (args.out / "manifest.jsonl").is_file() else 0

@@ -101,24 +101,22 @@ class Summary:
     counts: dict[str, dict[str, int]]
 
 
-class SceneWriter:
-    """Owns one scene env; turns a job ``(task, index)`` into files and a manifest line."""
+class SceneRenderer:
+    """Owns one scene env; turns a job ``(task, index)`` into its manifest line and its PNGs
+    (``{relative path: bytes}``), for whoever writes them (the process that owns the folder)."""
 
-    def __init__(self, config: GenerationConfig, folder: Path) -> None:
+    def __init__(self, config: GenerationConfig) -> None:
         from neupro_gym.envs import TASKS, make_scene_env, scene_objects
         from neupro_gym.logic import load_program
 
-        self.config, self.folder = config, folder
+        self.config = config
         self.task_ids = {task: TASKS.index(task) for task in config.tasks}
         self.program = load_program(config.rules)
         self.env = make_scene_env(cameras=config.cameras, size=config.size, seed=config.seed)
         self.registry = scene_objects(self.env)
         self.min_pixels = max(1, round(MIN_PIXELS * (config.size / 128) ** 2))
-        for kind in KINDS:
-            for camera in config.cameras:
-                (folder / kind / camera).mkdir(parents=True, exist_ok=True)
 
-    def __call__(self, job: tuple[str, int]) -> str:
+    def __call__(self, job: tuple[str, int]) -> tuple[str, dict[str, bytes]]:
         from neupro_gym.envs import oracle_atoms
         from neupro_gym.reasoning import evaluate
 
@@ -143,12 +141,11 @@ class SceneWriter:
             labels={name: int(value >= 0.5) for name, value in values.items()},
             mask=self._mask(task, scene.objects),
         )
-        write_views(
-            self.folder,
+        files = encode_views(
             record,
             {v.camera: (v.rgb, v.depth, label) for v, label in zip(views, labels, strict=True)},
         )
-        return record.to_json()
+        return record.to_json(), files
 
     def _mask(self, task: str, objects: dict[str, str]) -> dict[str, int]:
         """The active rules: the task's own, and (scene mask) every rule with a grounding."""
@@ -190,28 +187,50 @@ class SceneWriter:
         return camera_parameters(self.env.sim, self.config.cameras, self.config.size)
 
 
-def write_views(
-    folder: Path, record: Observation, views: Mapping[str, tuple[np.ndarray, ...]]
-) -> None:
-    """Write each camera's ``(rgb, depth in metres, object labels)`` of ``record`` as its PNGs
-    under ``folder`` (no image where ``rgb`` is None) and fill in the record's paths and
-    per-camera object boxes."""
+def encode_views(
+    record: Observation, views: Mapping[str, tuple[np.ndarray, ...]]
+) -> dict[str, bytes]:
+    """Each camera's ``(rgb, depth in metres, object labels)`` of ``record`` as its PNGs,
+    ``{path relative to the dataset folder: bytes}`` (no image where ``rgb`` is None); fills in
+    the record's paths and per-camera object boxes."""
     from neupro_gym.envs.rendering import bounding_boxes
 
+    files = {}
     for camera, (rgb, depth, label_image) in views.items():
         paths = {kind: f"{kind}/{camera}/{record.id}.png" for kind in KINDS}
-        for kind in KINDS:
-            (folder / kind / camera).mkdir(parents=True, exist_ok=True)
         millimetres = np.clip(depth * 1000.0, 0, 65535).astype(np.uint16)
         if rgb is not None:
-            cv2.imwrite(str(folder / paths["images"]), rgb[..., ::-1])
+            files[paths["images"]] = _png(rgb[..., ::-1])
             record.images[camera] = paths["images"]
-        cv2.imwrite(str(folder / paths["depth"]), millimetres)
-        cv2.imwrite(str(folder / paths["segmentation"]), label_image.astype(np.uint16))
+        files[paths["depth"]] = _png(millimetres)
+        files[paths["segmentation"]] = _png(label_image.astype(np.uint16))
         record.depth[camera] = paths["depth"]
         record.segmentation[camera] = paths["segmentation"]
         for label, box in bounding_boxes(label_image).items():
             record.objects[label - 1]["bbox"][camera] = list(box)
+    return files
+
+
+def _png(image: np.ndarray) -> bytes:
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise DatasetError(f"could not encode an image of shape {image.shape} as PNG")
+    return data.tobytes()
+
+
+def write_files(folder: Path, files: Mapping[str, bytes]) -> None:
+    """Write ``{relative path: bytes}`` under ``folder``."""
+    for path, data in files.items():
+        target = folder / path
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+
+
+def write_views(
+    folder: Path, record: Observation, views: Mapping[str, tuple[np.ndarray, ...]]
+) -> None:
+    """:func:`encode_views` written under ``folder``."""
+    write_files(folder, encode_views(record, views))
 
 
 def active_rules(program, objects: dict[str, str]) -> dict[str, int]:
@@ -234,23 +253,23 @@ def active_rules(program, objects: dict[str, str]) -> dict[str, int]:
     return {name: int(name in grounded) for name in program.violations}
 
 
-_writer: SceneWriter | None = None
+_renderer: SceneRenderer | None = None
 
 
-def _start_worker(config: GenerationConfig, folder: Path) -> None:
-    global _writer
+def _start_worker(config: GenerationConfig) -> None:
+    global _renderer
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the parent, which ends us
-    _writer = SceneWriter(config, folder)
+    _renderer = SceneRenderer(config)
 
 
-def _run_job(job: tuple[str, int]) -> str:
-    assert _writer is not None
-    return _writer(job)
+def _run_job(job: tuple[str, int]) -> tuple[str, dict[str, bytes]]:
+    assert _renderer is not None
+    return _renderer(job)
 
 
 def _camera_parameters() -> dict:
-    assert _writer is not None
-    return _writer.camera_parameters()
+    assert _renderer is not None
+    return _renderer.camera_parameters()
 
 
 def generate(
@@ -258,26 +277,32 @@ def generate(
     folder: str | Path,
     *,
     workers: int = 1,
+    ray: str | None = None,
     overwrite: bool = False,
     resume: bool = False,
     progress: bool = True,
 ) -> Summary:
     """Write the dataset of ``config`` into ``folder`` and return its counts.
 
-    A non-empty ``folder`` is refused unless ``overwrite`` (which removes only dataset files)
-    or ``resume`` (which needs the same config and continues after the last whole line).
+    Scenes render in this process (``workers`` 1), in ``workers`` processes, or with ``ray``
+    (``"local"`` or a cluster's address, :func:`neupro_gym.distributed.ray_session`) on
+    ``workers`` Ray actors; this process writes every file, in job order, so the dataset is the
+    same whichever runs it. A non-empty ``folder`` is refused unless ``overwrite`` (which
+    removes only dataset files) or ``resume`` (which needs the same config and continues after
+    the last whole line).
     """
     folder = Path(folder)
     _check_program(config)
     done = _prepare_folder(config, folder, overwrite=overwrite, resume=resume)
     jobs = config.jobs()[done:]
-    with _runner(config, folder, workers) as (run, cameras):
+    with _runner(config, workers, ray) as (run, cameras):
         _write_config(folder, config, cameras)
         with open(folder / MANIFEST, "a", encoding="utf-8") as manifest:
             bar = tqdm(
                 run(jobs), total=len(jobs), desc="generate", unit="obs", disable=not progress
             )
-            for line in bar:
+            for line, files in bar:
+                write_files(folder, files)
                 manifest.write(line + "\n")
                 manifest.flush()
     observations = read_manifest(folder)
@@ -291,27 +316,40 @@ def generate(
     return Summary(folder, len(observations), len(jobs), counts)
 
 
+Rendered = tuple[str, dict[str, bytes]]  # a manifest line and the files behind it
+
+
 @contextmanager
 def _runner(
-    config: GenerationConfig, folder: Path, workers: int
-) -> Iterator[tuple[Callable[[list], Iterator[str]], dict]]:
-    """A function from jobs to their manifest lines (in job order), run in this process or in
-    ``workers`` processes, and the camera parameters of the scene."""
-    if workers <= 1:
-        writer = SceneWriter(config, folder)
-        try:
-            yield (lambda jobs: map(writer, jobs)), writer.camera_parameters()
-        finally:
-            writer.env.close()
+    config: GenerationConfig, workers: int, ray: str | None
+) -> Iterator[tuple[Callable[[list], Iterator[Rendered]], dict]]:
+    """A function from jobs to what they render (in job order), run in this process, in
+    ``workers`` processes or on ``workers`` Ray actors, and the camera parameters of the
+    scene."""
+    if ray is not None:
+        from neupro_gym.distributed import ordered_map, ray_session
+
+        with ray_session(ray) as session:
+            actor = session.remote(num_cpus=1)(SceneRenderer)
+            renderers = [actor.remote(config) for _ in range(max(1, workers))]
+            cameras = session.get(renderers[0].camera_parameters.remote())
+            yield (lambda jobs: ordered_map(renderers, "__call__", jobs)), cameras
         return
-    pool = get_context("spawn").Pool(workers, _start_worker, (config, folder))
+    if workers <= 1:
+        renderer = SceneRenderer(config)
+        try:
+            yield (lambda jobs: map(renderer, jobs)), renderer.camera_parameters()
+        finally:
+            renderer.env.close()
+        return
+    pool = get_context("spawn").Pool(workers, _start_worker, (config,))
     try:
         cameras = pool.apply(_camera_parameters)
         # in job order, one job a task: a failing job loses no finished line before it
         yield (lambda jobs: pool.imap(_run_job, jobs)), cameras
         pool.close()
     finally:
-        pool.terminate()  # an interrupted or failed run leaves no worker writing PNGs
+        pool.terminate()  # an interrupted or failed run leaves no worker running
         pool.join()
 
 
