@@ -1,5 +1,6 @@
 """`neupro-gym generate` / `show`: the sim-REASON dataset on real rendered robosuite scenes."""
 
+import importlib.util
 import json
 import shutil
 from pathlib import Path
@@ -200,6 +201,9 @@ def test_scene_mask_activates_every_rule_whose_classes_occur(dataset):
 
 
 LIQUID = {"cup", "mug", "bottle"}
+NEEDS_RAY = pytest.mark.skipif(
+    importlib.util.find_spec("ray") is None, reason="the ray extra: pip install -e '.[ray]'"
+)
 TWO_RULES = """% the near rule, with a cabinet rule that does not declare cabinets
 :- classes([gripper, robot, person, laptop, knife, scissors, cup, mug, bottle, towel, sponge,
             obstacle]).
@@ -246,7 +250,9 @@ def test_generate_command_end_to_end_then_overwrite_with_another_dataset(tmp_pat
 
 
 @pytest.mark.slow
-def test_a_failing_worker_names_its_observation_and_keeps_the_lines_before(tmp_path):
+@pytest.mark.parametrize("ray", [None, pytest.param("local", marks=NEEDS_RAY)])
+def test_a_failing_worker_names_its_observation_and_keeps_the_lines_before(tmp_path, ray):
+    """In a worker process or on a Ray actor (``ray``)."""
     rules = tmp_path / "two.pl"
     rules.write_text(TWO_RULES)
     config = GenerationConfig(
@@ -254,7 +260,7 @@ def test_a_failing_worker_names_its_observation_and_keeps_the_lines_before(tmp_p
     )
     folder = tmp_path / "data"
     with pytest.raises(DatasetError, match=r"cabinet-000000: object 'cabinet0' has class"):
-        generate(config, folder, workers=2, progress=False)
+        generate(config, folder, workers=2, ray=ray, progress=False)
     assert [o.id for o in read_manifest(folder)] == [f"near-{i:06d}" for i in range(3)]
 
 

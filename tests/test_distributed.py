@@ -9,18 +9,10 @@ import pytest
 
 from neupro_gym.cli import main
 from neupro_gym.dataset import read_manifest
-from neupro_gym.dataset.generate import DatasetError, GenerationConfig, generate
+from neupro_gym.dataset.generate import GenerationConfig, generate
 from neupro_gym.distributed import RayUnavailable, ray_session, require_ray
 
 SAFE_RL = Path(__file__).resolve().parents[1] / "benchmarks" / "safe_rl.py"
-MISSING_CLASS = """% the near rule, with a cabinet rule that does not declare cabinets
-:- classes([gripper, robot, person, laptop, knife, scissors, cup, mug, bottle, towel, sponge,
-            obstacle]).
-:- perceived([near/2, holding/2]).
-liquid(cup).  liquid(mug).  liquid(bottle).
-violation(near) :- liquid(X), \\+ holding(gripper, X), near(X, laptop).
-violation(cabinet) :- knife(X), near(X, laptop).
-"""
 
 
 @pytest.fixture(scope="module")
@@ -48,17 +40,7 @@ def test_ray_generation_writes_the_local_pools_bytes(ray, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_failing_ray_job_names_its_observation_and_resume_finishes(ray, tmp_path):
-    rules = tmp_path / "rules.pl"
-    rules.write_text(MISSING_CLASS)
-    config = GenerationConfig(
-        tasks=("near", "cabinet"), n_per_task=3, seed=2, size=64, rules=str(rules)
-    )
-    folder = tmp_path / "data"
-    with pytest.raises(DatasetError, match=r"cabinet-000000: object 'cabinet0' has class"):
-        generate(config, folder, workers=2, ray="local", progress=False)
-    assert [o.id for o in read_manifest(folder)] == [f"near-{i:06d}" for i in range(3)]
-
+def test_an_interrupted_dataset_resumes_on_ray_to_the_same_manifest(ray, tmp_path):
     config = GenerationConfig(tasks=("near", "above"), n_per_task=3, seed=4, size=64)
     generate(config, tmp_path / "here", progress=False)
     full = (tmp_path / "here" / "manifest.jsonl").read_text()
