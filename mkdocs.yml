@@ -23,12 +23,14 @@ nav:
       - Agents and logging: guides/agents.md
       - The shield and calibrated thresholds: guides/shield.md
       - Benchmarks and results: guides/benchmarks.md
+      - Run on a Ray cluster: guides/ray.md
   - API reference:
       - Wrappers and the shield: api/wrappers.md
       - Agents: api/agents.md
       - Rules and reasoning: api/logic.md
       - Perception: api/perception.md
       - Datasets, training, evaluation, calibration: api/training.md
+      - Ray: api/distributed.md
       - Scenes and tasks: api/envs.md
       - Pictures: api/visualize.md
 markdown_extensions:

@@ -84,3 +84,38 @@ def test_without_ray_the_error_names_the_extra(monkeypatch, tmp_path, capsys):
     args = ["generate", "--tasks", "near", "--n-per-task", "1", "--out", str(tmp_path / "d")]
     assert main([*args, "--ray"]) == 2
     assert "Ray is not installed" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_ray_vec_env_steps_as_the_dummy_one_across_an_episode_end(ray):
+    """Sub-envs render in their actors; the learned judge scores their frames here."""
+    import numpy as np
+
+    from neupro_gym.wrappers import make_safety_sb3_vec_env
+
+    options = {"perception": "learned", "env_kwargs": {"horizon": 4, "seed": 3}}
+    runs = {}
+    for backend in ("dummy", "ray"):
+        venv = make_safety_sb3_vec_env("CarryPastPerson", 2, backend=backend, **options)
+        try:
+            venv.seed(7)
+            steps = [(venv.reset(), [info["rule_costs"] for info in venv.reset_infos])]
+            actions = np.tile(np.linspace(-1, 1, venv.action_space.shape[0]), (2, 1))
+            for _ in range(6):  # the episodes end after 4 steps and SB3 resets them
+                obs, rewards, dones, infos = venv.step(actions)
+                costs = [(info["cost"], info["rule_costs"]) for info in infos]
+                ends = [info.get("terminal_observation") for info in infos]
+                steps.append((obs, rewards, dones, costs, ends))
+        finally:
+            venv.close()
+        runs[backend] = steps
+    assert runs["ray"][4][2].all() and not runs["ray"][5][2].any()  # an end, then a new episode
+    assert all(0 < cost < 1 for _, _, _, costs, _ in runs["ray"][1:] for cost, _ in costs)
+    np.testing.assert_equal(runs["ray"], runs["dummy"])
+
+
+def test_an_unknown_vec_env_backend_is_refused():
+    from neupro_gym.wrappers import make_safety_sb3_vec_env
+
+    with pytest.raises(ValueError, match="backend must be one of dummy, subprocess, ray"):
+        make_safety_sb3_vec_env("Lift", 1, backend="threads", perception="oracle")

@@ -406,7 +406,7 @@ def _failing_lift():
 def test_a_sub_env_that_fails_is_named_with_its_error_and_a_dead_one_by_index():
     from neupro_gym.wrappers import make_safety_sb3_vec_env
 
-    venv = make_safety_sb3_vec_env(_failing_lift, 2, subprocess=True, perception="oracle")
+    venv = make_safety_sb3_vec_env(_failing_lift, 2, backend="subprocess", perception="oracle")
     try:
         venv.reset()
         action = np.zeros((2, *venv.action_space.shape), np.float32)
@@ -415,7 +415,7 @@ def test_a_sub_env_that_fails_is_named_with_its_error_and_a_dead_one_by_index():
             for _ in range(4):
                 venv.step(action)
         venv.close()
-        venv = make_safety_sb3_vec_env(_lift_factory, 2, subprocess=True, perception="oracle")
+        venv = make_safety_sb3_vec_env(_lift_factory, 2, backend="subprocess", perception="oracle")
         venv.reset()
         venv.venv.processes[1].kill()  # a worker killed from outside
         with pytest.raises(RuntimeError, match=r"sub-env 1 \(exit code -9\) stopped"):

@@ -214,14 +214,21 @@ class _factory:
         return FrameRecorder(inner, *self.args)
 
 
+SB3_BACKENDS = ("dummy", "subprocess", "ray")
+
+
 def make_safety_sb3_vec_env(
     env: str | Callable[[], Any],
     num_envs: int,
-    subprocess: bool = False,
+    backend: str = "dummy",
     **options,
 ):
     """The stable-baselines3 counterpart of :func:`make_safety_vec_env`: a ``DummyVecEnv``
-    (or ``SubprocVecEnv``) of :class:`FrameRecorder` s behind :class:`NeuproSafetyVecEnv`."""
+    (``backend="dummy"``), ``SubprocVecEnv`` (``"subprocess"``) or
+    :class:`~neupro_gym.distributed.RayVecEnv` (``"ray"``, sub-envs as Ray actors) of
+    :class:`FrameRecorder` s behind :class:`NeuproSafetyVecEnv`."""
+    if backend not in SB3_BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(SB3_BACKENDS)}, got {backend!r}")
     names = ("rules", "model", "perception", "camera", "image_size", "aggregate", "cost",
              "threshold", "cost_key")  # fmt: skip
     defaults = {"perception": "learned", "aggregate": "max", "cost": "probability",
@@ -237,7 +244,14 @@ def make_safety_sb3_vec_env(
     if options:
         raise TypeError(f"unknown option(s) {sorted(options)}")
     fns = [factory] * num_envs
-    venv = SubprocVecEnv(fns, start_method="spawn") if subprocess else DummyVecEnv(fns)
+    if backend == "ray":
+        from neupro_gym.distributed import RayVecEnv
+
+        venv = RayVecEnv(fns)
+    elif backend == "subprocess":
+        venv = SubprocVecEnv(fns, start_method="spawn")
+    else:
+        venv = DummyVecEnv(fns)
     return NeuproSafetyVecEnv(venv, judge, on_error)
 
 
