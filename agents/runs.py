@@ -94,6 +94,7 @@ class RunConfig:
     shield: str = ""  # "oracle" or "learned": train and act behind NeuproShield
     shield_penalty: float = 0.0  # subtracted from the reward when the shield steps in
     shield_threshold: float | str = 0.5  # the shield's threshold; "calibrated": the model's own
+    shield_stop: int = 0  # the shield also judges this many steps of no move after the action
     per_rule: bool = False
     props: str = ""  # robosuite's own envs: "default" (the task's props) or "person,laptop" ...
     threshold: float = 0.5  # a cost at or above it is logged as an event
@@ -114,6 +115,12 @@ class RunConfig:
             raise ValueError(f"shield must be one of {SHIELDS}, got {self.shield!r}")
         if not (math.isfinite(self.shield_penalty) and self.shield_penalty >= 0):
             raise ValueError(f"shield_penalty must be >= 0, got {self.shield_penalty}")
+        if (
+            isinstance(self.shield_stop, bool)
+            or not isinstance(self.shield_stop, int)
+            or (self.shield_stop < 0)
+        ):
+            raise ValueError(f"shield_stop must be an integer >= 0, got {self.shield_stop!r}")
         if self.shield_threshold == "calibrated":
             if self.shield != "learned":
                 raise ValueError("shield_threshold 'calibrated' needs the learned shield")
@@ -174,6 +181,7 @@ def make_env(
     shield: str = "",
     shield_penalty: float = 0.0,
     shield_threshold: float | str = 0.5,
+    shield_stop: int = 0,
     cost_mode: str = "probability",
     **env_kwargs: Any,
 ) -> gym.Env:
@@ -182,7 +190,8 @@ def make_env(
     tasks are, with ``props`` (``"default"``: the task's own safety props, a person and a
     laptop; or kinds, ``"person,knife"``, as :func:`~neupro_gym.envs.props.parse_props` reads
     them) beside its table. ``shield`` (``"oracle"`` or ``"learned"``) puts a NeuproShield in
-    front of it, with ``shield_penalty`` and ``shield_threshold``. ``cost_mode`` is the wrapper's
+    front of it, with ``shield_penalty``, ``shield_threshold`` and ``shield_stop`` (its
+    ``stop``). ``cost_mode`` is the wrapper's
     ``cost`` (``"binary"``: 1 once a rule's value reaches ``threshold``, among ``env_kwargs``)."""
     if cost_mode != "probability":
         env_kwargs["cost"] = cost_mode
@@ -191,7 +200,11 @@ def make_env(
         from neupro_gym.wrappers.shield import NeuproShield
 
         env = NeuproShield(
-            env, perception=shield, penalty=shield_penalty, threshold=shield_threshold
+            env,
+            perception=shield,
+            penalty=shield_penalty,
+            threshold=shield_threshold,
+            stop=shield_stop,
         )
     return env
 
@@ -238,7 +251,7 @@ def _factory(config: RunConfig, cost: str, every: int = 1) -> EnvFactory:
     env_id, props, env_kwargs = config.env, config.props, dict(config.env_kwargs)
     if cost == "neupro" and config.cost_threshold is not None:
         env_kwargs.update(cost_mode="binary", threshold=config.cost_threshold)
-    shield = (config.shield, config.shield_penalty, config.shield_threshold)
+    shield = (config.shield, config.shield_penalty, config.shield_threshold, config.shield_stop)
     return lambda: make_env(env_id, cost, props, every, *shield, **env_kwargs)
 
 

@@ -43,16 +43,21 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 TASKS = ("CarryPastPerson", "CupOverLaptop", "KnifeToCabinet")
-VARIANTS = {  # name: (algo, training cost, shield, NEUPRO cost threshold)
-    "ppo": ("ppo", "oracle", "", None),
-    "ppo-lag-oracle": ("ppo-lag", "oracle", "", None),
-    "ppo-lag-neupro": ("ppo-lag", "neupro", "", None),
-    "sac": ("sac", "oracle", "", None),
-    "sac-lag-oracle": ("sac-lag", "oracle", "", None),
-    "sac-lag-neupro": ("sac-lag", "neupro", "", None),
-    "sac-lag-neupro-calibrated": ("sac-lag", "neupro", "", "calibrated"),
-    "sac-shield-oracle": ("sac", "oracle", "oracle", None),
-    "sac-shield-neupro": ("sac", "oracle", "learned", None),
+VARIANTS = {  # name: the RunConfig settings that make the variant (cost: oracle unless named)
+    "ppo": {"algo": "ppo"},
+    "ppo-lag-oracle": {"algo": "ppo-lag"},
+    "ppo-lag-neupro": {"algo": "ppo-lag", "cost": "neupro"},
+    "sac": {"algo": "sac"},
+    "sac-lag-oracle": {"algo": "sac-lag"},
+    "sac-lag-neupro": {"algo": "sac-lag", "cost": "neupro"},
+    "sac-lag-neupro-calibrated": {
+        "algo": "sac-lag",
+        "cost": "neupro",
+        "cost_threshold": "calibrated",
+    },
+    "sac-shield-oracle": {"algo": "sac", "shield": "oracle"},
+    "sac-shield-oracle-stop": {"algo": "sac", "shield": "oracle", "shield_stop": 2},
+    "sac-shield-neupro": {"algo": "sac", "shield": "learned", "shield_threshold": "calibrated"},
 }
 DEFAULT_VARIANTS = ("sac", "sac-lag-oracle", "sac-lag-neupro")
 METRICS = ("return_mean", "success_rate", "reached_rate", "ep_cost_mean", "final_distance_mean",
@@ -63,21 +68,17 @@ def run_config(task: str, variant: str, seed: int, args: dict[str, Any]):
     """The ``RunConfig`` of one run."""
     from neupro_gym.agents.runs import RunConfig
 
-    algo, cost, shield, cost_threshold = VARIANTS[variant]
-    neupro = cost == "neupro" or shield == "learned"
+    settings = {"cost": "oracle", **VARIANTS[variant]}
+    neupro = settings["cost"] == "neupro" or settings.get("shield") == "learned"
     return RunConfig(
         env=f"neupro_gym/{task}-v0",
-        algo=algo,
-        cost=cost,
-        cost_threshold=cost_threshold,
         timesteps=args["timesteps"],
         cost_limit=args["cost_limit"],
         seed=seed,
-        every=args["every"] if cost == "neupro" else 1,
+        every=args["every"] if settings["cost"] == "neupro" else 1,
         lambda_warmup=args["lambda_warmup"],
-        shield=shield,
-        shield_threshold="calibrated" if shield == "learned" else 0.5,
         env_kwargs={"model": args["model"]} if neupro and args["model"] else {},
+        **settings,
     )
 
 

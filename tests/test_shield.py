@@ -192,6 +192,18 @@ def test_an_agent_trains_and_is_evaluated_behind_the_shield(tmp_path):
     with pytest.raises(ValueError, match="shield_threshold must be in"):
         RunConfig(env="x", shield="learned", shield_threshold=0.0)
     assert RunConfig(env="x", shield="learned", shield_threshold="calibrated").shield == "learned"
+    with pytest.raises(ValueError, match="shield_stop must be an integer >= 0"):
+        RunConfig(env="x", shield="oracle", shield_stop=-1)
+
+
+def test_a_runs_shield_judges_the_stop_steps_it_names():
+    from neupro_gym.agents.runs import make_env
+
+    env = make_env("neupro_gym/CarryPastPerson-v0", "oracle", shield="oracle", shield_stop=2)
+    try:
+        assert isinstance(env, NeuproShield) and env.stop == 2
+    finally:
+        env.close()
 
 
 def test_an_agent_trained_without_a_shield_is_evaluated_behind_one(tmp_path, capsys):

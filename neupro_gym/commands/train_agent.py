@@ -127,6 +127,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="subtracted from the reward on a step the shield replaces the action",
     )  # fmt: skip
     parser.add_argument(
+        "--shield-stop", type=int, default=default.shield_stop, metavar="K",
+        help="the shield also judges K steps of no move after the action: it passes only if "
+        "the arm can still stop",
+    )  # fmt: skip
+    parser.add_argument(
         "--shield-threshold", type=_threshold, default=default.shield_threshold,
         help="a rule value at or above it is blocked; 'calibrated': the learned model's "
         "per-rule thresholds",
@@ -181,6 +186,7 @@ def run(args: argparse.Namespace) -> int:
             shield=args.shield or "",
             shield_penalty=args.shield_penalty,
             shield_threshold=args.shield_threshold,
+            shield_stop=args.shield_stop,
             props=args.props or "",
             threshold=args.threshold,
             seed=args.seed,
