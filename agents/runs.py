@@ -438,8 +438,6 @@ def evaluate(
 
                 recorder = EpisodeRecorder(env)
             row = {"seed": seed + episode, "return": 0.0, "cost": 0.0, "length": 0}
-            if config.shield:
-                row["interventions"] = 0
             success, reached, measured, done = None, False, False, False
             while not done:
                 action, _ = agent.predict(observation, deterministic=True)
@@ -451,8 +449,10 @@ def evaluate(
                     measured = True
                     row["cost"] += step_cost(info, 0)
                 inactive.update(info.get("inactive_rules", ()))
-                if config.shield:
-                    row["interventions"] += int(info["shield"]["intervened"])
+                if "shield" in info:  # the run's own shield, or one env_factory put in front
+                    row["interventions"] = row.get("interventions", 0) + int(
+                        info["shield"]["intervened"]
+                    )
                 for rule, value in all_rule_costs(info, 0).items():
                     triggers[rule] = triggers.get(rule, 0) + int(value >= config.threshold)
                 if recorder is not None:
