@@ -70,6 +70,12 @@ def test_only_the_neupro_variant_gets_the_model_and_every(safe_rl):
     assert (oracle.every, oracle.env_kwargs) == (1, {})
     assert (neupro.every, neupro.env_kwargs) == (3, {"model": "/models/mine"})
     assert oracle.lambda_warmup == neupro.lambda_warmup == 0.4
+    calibrated = safe_rl.run_config("CupOverLaptop", "sac-lag-neupro-calibrated", 2, args)
+    shielded = safe_rl.run_config("CupOverLaptop", "sac-shield-oracle-stop", 2, args)
+    assert (calibrated.cost, calibrated.cost_threshold, neupro.cost_threshold) == (
+        "neupro", "calibrated", None)  # fmt: skip
+    assert (shielded.algo, shielded.cost, shielded.shield, shielded.shield_stop) == (
+        "sac", "oracle", "oracle", 2)  # fmt: skip
 
 
 def test_existing_runs_and_bad_numbers_are_refused(safe_rl, tmp_path, monkeypatch, capsys):
