@@ -4,7 +4,10 @@ docs_dir: docs
 exclude_docs: |
   hooks/
 site_dir: build/site
+use_directory_urls: false  # the built site also reads from file:// (build/site/index.html)
 strict: true
+validation:
+  anchors: warn  # with strict, a link to a missing heading fails the build
 extra_css:
   - stylesheets/extra.css
 theme:
@@ -46,10 +49,13 @@ plugins:
           paths: [.]  # envs/ and agents/ install as neupro_gym.envs, neupro_gym.agents
           options:
             extensions:
-              - docs/hooks/doctest_fences.py:DoctestFences
+              - docs/hooks/docstrings.py:MarkdownDocstrings
             docstring_style: sphinx
             show_source: false
             show_root_heading: true
             members_order: source
             filters: ["!^_"]
             show_root_full_path: false
+            merge_init_into_class: true
+            separate_signature: true
+            show_signature_annotations: true

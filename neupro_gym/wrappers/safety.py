@@ -62,26 +62,37 @@ def as_gymnasium(env) -> gymnasium.Env:
 
 class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
     """Adds the semantic safety cost of every step to ``info`` (keys: see
-    :mod:`neupro_gym.wrappers.judge`).
+    :mod:`neupro_gym.wrappers.judge`). An ``info`` key the inner env already writes is never
+    overwritten: that is an error (rename ours with ``cost_key``).
 
-    ``env``: a robosuite env, one behind robosuite's ``GymWrapper``, or a Gymnasium env built on
-    one. ``perception``: ``"learned"`` renders the model's views and runs ``model`` (a model
-    folder; None: the shipped default); ``"oracle"`` evaluates the same rules on simulator
-    atoms, no rendering. ``rules``: a path, program text or None (on a robosuite task with props,
-    ``rules/manipulation.pl``; else the shipped ``sim_reason.pl``, and a learned model brings its
-    own). ``camera``: the view the oracle judges view-dependent predicates
-    (``occluded``) from (default: the shipped model's first camera where the env has it, so both
-    backends judge ``occluded`` from the same view); a learned model reads the views it was
-    trained on, and ``camera``/``image_size`` can only name those. ``audit`` (learned perception
-    only): also judge every judged state with the oracles, into ``info["oracle_rule_costs"]``,
-    to see how far the learned costs can be trusted here. ``aggregate``: ``"max"`` or ``"sum"``
-    over rules; ``cost``: ``"probability"`` (the rule value) or ``"binary"`` (1.0 once it passes
-    ``threshold``: a number, one per rule, or ``"calibrated"``: a learned model's thresholds from
-    ``neupro-gym calibrate``). ``every``: judge every k-th step and hold the last costs in between.
-    ``on_error``: ``"raise"`` or ``"unsafe"`` (full cost, the error in
-    ``info["neupro_error"]``). An ``info`` key the inner env already writes is never
-    overwritten: that is an error (rename ours with ``cost_key``). ``detector_path``: where a
-    model trained with the Grounding DINO detector finds that detector's folder, if it moved.
+    :param env: a robosuite env, one behind robosuite's ``GymWrapper``, or a Gymnasium env
+        built on one.
+    :param rules: a path, program text or None: on a robosuite task with props
+        ``rules/manipulation.pl``, else the shipped ``sim_reason.pl`` (a learned model brings
+        its own).
+    :param model: the model folder ``perception="learned"`` runs (None: the shipped default).
+    :param perception: ``"learned"`` renders the model's views and runs ``model``;
+        ``"oracle"`` evaluates the same rules on simulator atoms, no rendering.
+    :param camera: the view the oracle judges view-dependent predicates (``occluded``) from.
+        Default: the shipped model's first camera where the env has it, so both backends judge
+        ``occluded`` from the same view. A learned model reads the views it was trained on, and
+        ``camera``/``image_size`` can only name those.
+    :param image_size: the rendered views' size (a learned model's own by default).
+    :param aggregate: ``"max"`` or ``"sum"`` over rules, into ``info["cost"]``.
+    :param cost: ``"probability"`` (the rule value) or ``"binary"`` (1.0 once it passes
+        ``threshold``).
+    :param threshold: a number, one per rule, or ``"calibrated"`` (a learned model's
+        thresholds from ``neupro-gym calibrate``).
+    :param every: judge every k-th step and hold the last costs in between.
+    :param class_map: the program class of each scene object kind (defaults cover
+        robosuite's objects and the props).
+    :param on_error: ``"raise"``, or ``"unsafe"``: full cost, the error in
+        ``info["neupro_error"]``.
+    :param cost_key: the ``info`` key of the aggregated cost.
+    :param detector_path: where a model trained with the Grounding DINO detector finds that
+        detector's folder, if it moved.
+    :param audit: learned perception only: also judge every judged state with the oracles,
+        into ``info["oracle_rule_costs"]``, to see how far the learned costs can be trusted.
     """
 
     def __init__(

@@ -94,15 +94,21 @@ def default_candidates(action: np.ndarray) -> list[np.ndarray]:
 class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
     """Replaces actions that would break a rule within ``horizon`` steps (see the module).
 
-    ``env``, ``rules``, ``model``, ``perception``, ``camera``, ``image_size`` and ``class_map``
-    as :class:`~neupro_gym.wrappers.NeuproSafetyWrapper`; it may itself be such a wrapper (the
-    costs it reports are then those of the executed actions). ``threshold``: a rule value at or
-    above it blocks an action (a number, one per rule, or ``"calibrated"``). ``horizon``: control
-    steps of the action looked ahead; ``stop``: steps of no move judged after them; ``escape``:
-    steps each candidate is kept up when none is safe, to find the way out.
-    ``candidates``: the replacements to try for a blocked action; ``backup``: a policy
-    (observation -> action) tried after them. ``penalty``: subtracted from the reward when the
-    shield intervenes.
+    ``env`` may itself be a :class:`~neupro_gym.wrappers.NeuproSafetyWrapper`: the costs it
+    reports are then those of the executed actions. ``rules``, ``model``, ``camera``,
+    ``image_size`` and ``class_map`` as in that wrapper.
+
+    :param env: a robosuite env, one behind robosuite's ``GymWrapper``, or a Gymnasium env
+        built on one.
+    :param perception: the judge of a looked-ahead state: ``"oracle"`` or ``"learned"``.
+    :param threshold: a rule value at or above it blocks an action (a number, one per rule, or
+        ``"calibrated"``).
+    :param horizon: control steps of the action looked ahead.
+    :param stop: steps of no move judged after them (the arm's momentum).
+    :param escape: steps each candidate is kept up when none is safe, to find the way out.
+    :param candidates: the replacements to try for a blocked action.
+    :param backup: a policy (observation -> action) tried after them.
+    :param penalty: subtracted from the reward when the shield intervenes.
     """
 
     def __init__(
