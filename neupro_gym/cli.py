@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import sys
 import warnings
 from collections.abc import Sequence
@@ -56,6 +57,19 @@ class DefaultsFormatter(argparse.HelpFormatter):
         return f"{text} (default %(default)s)" if text else "default %(default)s"
 
 
+def plain_text(doc: str | None) -> str | None:
+    """A module docstring as a terminal shows it: ````code```` and Sphinx roles as plain words.
+
+    >>> plain_text("Runs ``neupro-gym lint`` (see :func:`~neupro_gym.logic.load_program`).")
+    'Runs neupro-gym lint (see load_program).'
+    """
+    if doc is None:
+        return None
+    doc = re.sub(r":[a-z]+:`~[\w.]*?([^`.]+)`", r"\1", doc)  # ~: the last name only
+    doc = re.sub(r":[a-z]+:`([^`]+)`", r"\1", doc)
+    return re.sub(r"``([^`]+)``", r"\1", doc)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="neupro-gym",
@@ -66,7 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module_name, help_text) in COMMANDS.items():
         module = importlib.import_module(module_name)
         command = sub.add_parser(
-            name, help=help_text, description=module.__doc__, formatter_class=DefaultsFormatter
+            name,
+            help=help_text,
+            description=plain_text(module.__doc__),
+            formatter_class=DefaultsFormatter,
         )
         module.add_arguments(command)
         command.set_defaults(run=module.run)

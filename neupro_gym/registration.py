@@ -20,6 +20,13 @@ _ENV_OPTIONS = ("robots", "controller_configs", "control_freq", "camera_names", 
                 "camera_widths", "use_camera_obs", "reward_shaping", "seed")  # fmt: skip
 
 
+def robosuite_name(env: str) -> str:
+    """The robosuite env ``env`` names: robosuite's own name (``"Lift"``) as it is, one of our
+    Gymnasium ids (``"neupro_gym/CarryPastPerson-v0"``) as its task (``"CarryPastPerson"``)."""
+    task = env.removeprefix(f"{NAMESPACE}/").removesuffix("-v0")
+    return task if env == f"{NAMESPACE}/{task}-v0" and task in TASK_NAMES else env
+
+
 def make_task(task: str, horizon: int = HORIZON, **kwargs) -> gymnasium.Env:
     """robosuite's ``task`` with an off-screen renderer, behind ``NeuproSafetyWrapper``.
 

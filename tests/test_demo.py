@@ -11,7 +11,8 @@ from neupro_gym.cli import main
 @pytest.mark.slow
 def test_demo_writes_an_explained_episode_where_the_unsafe_path_fires_its_rule(tmp_path, capsys):
     command = ["demo", "--perception", "oracle", "--steps", "25", "--size", "160"]
-    assert main([*command, "--out", str(tmp_path)]) == 0
+    env = ["--env", "neupro_gym/CarryPastPerson-v0"]  # the Gymnasium id, as train-agent takes it
+    assert main([*command, *env, "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "| close |" in out and "is close to person0" in out
     video = cv2.VideoCapture(str(tmp_path / "episode.mp4"))
@@ -36,7 +37,9 @@ def test_demo_behind_the_shield_blocks_the_unsafe_path_and_says_so(tmp_path, cap
 
 def test_demo_rejects_unknown_envs_and_cameras(tmp_path, capsys):
     assert main(["demo", "--env", "Juggling", "--out", str(tmp_path)]) == 2
-    assert "Juggling" in capsys.readouterr().err
+    error = capsys.readouterr().err
+    assert "Juggling" in error and "Lift" in error and "CarryPastPerson" in error
+    assert "SafetySceneEnv" not in error  # a base of our tasks, not a task
     command = ["demo", "--perception", "oracle", "--camera", "eyeview", "--out", str(tmp_path)]
     assert main(command) == 2
     assert "eyeview" in capsys.readouterr().err

@@ -36,7 +36,7 @@ def test_errors_and_warnings_are_located(tmp_path, capsys):
         f"{bad}:6:1: end of file in clause: expected '.'",
         f"{warn}:2:23: warning: singleton variable X",
         f"{warn}:2:33: warning: singleton variable Y",
-        f"{warn}: ok: 1 violations, 0 background and 0 derived predicates, 1 classes",
+        f"{warn}: ok: 1 violation, 0 background and 0 derived predicates, 1 class",
     ]
     assert main(["lint", str(warn)]) == 0
 

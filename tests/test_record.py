@@ -86,7 +86,7 @@ def test_record_refuses_what_it_cannot_do(lift, tmp_path, capsys):
 
 def test_the_record_command_writes_one_dataset_per_env(tmp_path, capsys):
     args = ["record", "--envs", "CarryPastPerson", "--out", str(tmp_path), "--seeds", "1"]
-    assert main([*args, "--steps", "12", "--every", "4"]) == 0
+    assert main([*args, "--steps", "12", "--stride", "4"]) == 0
     assert "CarryPastPerson: " in capsys.readouterr().out
     records = read_manifest(tmp_path / "CarryPastPerson")
     kinds = {r.id.split("-")[2] for r in records}

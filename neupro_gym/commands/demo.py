@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from neupro_gym.commands.play import add_props_argument, env_name
+from neupro_gym.commands.play import add_env_argument, add_props_argument, env_name
 
 POLICIES = ("scripted-unsafe", "scripted-safe", "random")
 MOTIONS = ("task", "carry_to_person", "touch_person", "carry_over_laptop")  # envs.motions
@@ -19,9 +19,7 @@ AFTER_GOAL = 10  # steps shown once the task's goal is reached, then the episode
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--env", default="CarryPastPerson", help="robosuite task (default %(default)s)"
-    )
+    add_env_argument(parser, "CarryPastPerson")
     add_props_argument(parser)
     parser.add_argument(
         "--rules",
@@ -60,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "frame names the rule the proposed action would have broken",
     )  # fmt: skip
     parser.add_argument("--camera", default=None, help="camera to draw (default: the task's view)")
-    parser.add_argument("--size", type=int, default=320, help="drawn frame side in pixels")
+    parser.add_argument("--size", type=int, default=480, help="drawn frame side in pixels")
     parser.add_argument("--seed", type=int, default=0, help="seed of the episode")
     parser.add_argument(
         "--out", type=Path, default=Path("demo"), metavar="DIR", help="output folder"
@@ -79,10 +77,6 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.wrappers import NeuproSafetyWrapper, NeuproShield
     from neupro_gym.wrappers.robosuite_env import robosuite_of
 
-    if args.env not in robosuite.ALL_ENVIRONMENTS:
-        raise UserError(
-            f"unknown env {args.env!r}; robosuite knows {sorted(robosuite.ALL_ENVIRONMENTS)}"
-        )
     if args.steps < 1 or args.every < 1:
         raise UserError("--steps and --every must be positive")
     name = env_name(args.env, args.props)
@@ -133,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
             costs[rule].append(value)
         for violation in info["violations"]:
             first.setdefault(violation["rule"], f"step {step}: {violation['text']}")
-        note = f"{args.env}, {policy_name}, step {step}, cost {info['cost']:.2f}"
+        note = f"step {step}, cost {info['cost']:.2f}"
         shield = info.get("shield", {})
         if shield.get("intervened"):
             stepped_in += 1
@@ -144,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
         if reached is None and info.get("success"):
             reached = step
         if terminated or truncated or (reached is not None and step - reached >= AFTER_GOAL):
+            steps.n = steps.total = step + 1  # the episode's real length: the bar ends at 100%
             break
     steps.close()
     env.close()

@@ -13,7 +13,9 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a train-agent folder")
-    parser.add_argument("--episodes", type=int, default=20, help="(default %(default)s)")
+    parser.add_argument(
+        "--episodes", type=int, default=20, help="greedy episodes to run (default %(default)s)"
+    )
     parser.add_argument(
         "--seed", type=int, help="first episode seed (default: training seed + 1000)"
     )

@@ -53,9 +53,16 @@ def run(args: argparse.Namespace) -> int:
                 where, _, message = str(error).partition(": ")
                 print(f"{where}: warning: {message}")
             background = sum(program.is_background(name) for name in program.derived)
+            derived = len(program.derived) - background
+            noun = "predicate" if len(program.derived) == 1 else "predicates"
             print(
-                f"{path}: ok: {len(program.violations)} violations, {background} background and "
-                f"{len(program.derived) - background} derived predicates, "
-                f"{len(program.classes)} classes"
+                f"{path}: ok: {counted(len(program.violations), 'violation')}, {background} "
+                f"background and {derived} derived {noun}, "
+                f"{counted(len(program.classes), 'class', 'classes')}"
             )
     return 1 if failed else 0
+
+
+def counted(n: int, one: str, many: str | None = None) -> str:
+    """``n`` with its noun: ``1 violation``, ``2 violations``."""
+    return f"{n} {one if n == 1 else many or one + 's'}"

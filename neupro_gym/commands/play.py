@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--env", default="CarryPastPerson", help="a task or any robosuite env")
+    add_env_argument(parser, "CarryPastPerson")
     parser.add_argument(
         "--policy",
         default="scripted-safe",
@@ -31,6 +31,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+ENV_HELP = (
+    "a robosuite env (Lift, ...) or one of our tasks (CarryPastPerson, or its Gymnasium id "
+    "neupro_gym/CarryPastPerson-v0)"
+)
+
+
+def add_env_argument(parser: argparse.ArgumentParser, default: str | None) -> None:
+    """``--env``, one syntax for every command that makes an env (``default`` None: required)."""
+    shown = "" if default is None else " (default %(default)s)"
+    parser.add_argument("--env", default=default, required=default is None, help=ENV_HELP + shown)
+
+
 def add_props_argument(parser: argparse.ArgumentParser, rules: bool = True) -> None:
     """``--props [KIND,...]``, one syntax for every command that makes robosuite tasks."""
     parser.add_argument(
@@ -46,14 +58,26 @@ def add_props_argument(parser: argparse.ArgumentParser, rules: bool = True) -> N
 
 
 def env_name(env: str, props: str | None) -> str:
-    """The robosuite env to make: ``env``, or ``env`` with ``props`` (``--props``)."""
+    """The robosuite env to make for ``--env`` (a robosuite name or one of our Gymnasium ids),
+    with ``props`` (``--props``) where given."""
+    import robosuite
+
+    import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
     from neupro_gym.envs.props import parse_props, with_props
     from neupro_gym.errors import UserError
+    from neupro_gym.registration import NAMESPACE, robosuite_name
 
+    name = robosuite_name(env)
+    if name not in robosuite.ALL_ENVIRONMENTS:
+        known = ", ".join(sorted(set(robosuite.ALL_ENVIRONMENTS) - {"SafetySceneEnv"}))
+        raise UserError(
+            f"unknown env {env!r}; robosuite's tasks and ours: {known} "
+            f"(ours also as {NAMESPACE}/<task>-v0)"
+        )
     if not props:
-        return env
+        return name
     try:
-        return with_props(env, parse_props(props)).__name__
+        return with_props(name, parse_props(props)).__name__
     except ValueError as error:
         raise UserError(f"--props {props!r}: {error}") from None
 
@@ -74,8 +98,6 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.visualize import GREEN, RED, add_banner, write_png, write_video
 
     name = env_name(args.env, args.props)
-    if not args.props and name not in robosuite.ALL_ENVIRONMENTS and name not in TASK_ENVS:
-        raise UserError(f"unknown env {name!r}; our tasks: {', '.join(TASK_ENVS)}")
     if args.policy != "random" and name not in TASK_ENVS:
         raise UserError(f"--policy {args.policy} needs one of our tasks ({', '.join(TASK_ENVS)})")
     if args.size < 32:

@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episodes")
     parser.add_argument("--seeds", type=int, default=4, metavar="N", help="seeds per env")
-    parser.add_argument("--every", type=int, default=3, metavar="K", help="keep every k-th state")
+    parser.add_argument("--stride", type=int, default=3, metavar="K", help="keep every k-th state")
     parser.add_argument(
         "--steps", type=int, default=260, metavar="N", help="the most steps an episode takes"
     )
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
             RecordingConfig(
                 env=name.strip(),
                 seeds=tuple(range(args.seed, args.seed + args.seeds)),
-                every=args.every,
+                every=args.stride,
                 steps=args.steps,
                 noise=args.noise,
                 props=props,

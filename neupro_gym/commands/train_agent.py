@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from neupro_gym.commands.play import add_props_argument
+from neupro_gym.commands.play import add_env_argument, add_props_argument
 
 
 def _rule_limit(text: str) -> tuple[str, float]:
@@ -47,20 +47,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from neupro_gym.agents.runs import ALGOS, COSTS, RunConfig
 
     default = RunConfig(env="")
+    add_env_argument(parser, None)
     parser.add_argument(
-        "--env", required=True, help="a gymnasium id (neupro_gym/CarryPastPerson-v0) or a "
-        "robosuite env (Lift, ...)",
+        "--algo", choices=ALGOS, default=default.algo,
+        help="the learner: PPO or SAC, plain or Lagrangian (-lag; -pid-lag: PID multiplier) "
+        "(default %(default)s)",
     )  # fmt: skip
-    parser.add_argument("--algo", choices=ALGOS, default=default.algo, help="(default %(default)s)")
     parser.add_argument(
         "--cost", choices=COSTS, default=default.cost,
-        help="our tasks: the learned model's cost or the simulator oracles'; none: plain PPO "
-        "only (default %(default)s)",
+        help="the training cost: neupro, the wrapper's with perception learned (the shipped "
+        "model, or --model); oracle, the wrapper's with perception oracle; none, no cost "
+        "(plain PPO or SAC) (default %(default)s)",
     )  # fmt: skip
     parser.add_argument(
         "--cost-threshold", type=_threshold, default=None, metavar="T",
         help="--cost neupro: a cost of 1 once a rule's value reaches T ('calibrated': the "
-        "model's per-rule thresholds) instead of the value itself",
+        "model's per-rule thresholds) instead of the value itself (default: the value)",
     )  # fmt: skip
     parser.add_argument("--timesteps", type=int, default=default.timesteps, help="total env steps")
     parser.add_argument(
@@ -70,7 +72,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--n-steps", type=int, default=default.n_steps, help="rollout length per env"
     )
     parser.add_argument(
-        "--batch-size", type=int, default=None, help="(default: 100 for PPO, 128 for SAC)"
+        "--batch-size",
+        type=int,
+        default=None,
+        help="minibatch size (default: 100 for PPO, 128 for SAC)",
     )
     parser.add_argument(
         "--n-epochs", type=int, default=default.n_epochs, help="PPO: epochs per rollout"
