@@ -74,6 +74,16 @@ def test_a_label_sits_just_above_its_box_when_there_is_room():
     assert place_labels([(40, 0, 90, 80)], [(30, 10)], (128, 128)) == [(40, 80, 70, 90)]
 
 
+def test_a_label_keeps_its_place_from_frame_to_frame():
+    # below its box on the frame before: it stays below, though there is room above now
+    placed = place_labels([(40, 50, 90, 80)], [(30, 10)], (128, 128), [(0, 30)])
+    assert placed == [(40, 80, 70, 90)]
+    kept = {}
+    for box in [(40, 0, 90, 30), (40, 50, 90, 80)]:  # no room above on the first frame
+        draw_boxes(np.zeros((128, 128, 3), np.uint8), {"person0": box}, kept=kept)
+    assert kept["person0"][1] == 30, "the label did not jump above its box"
+
+
 def test_a_label_that_cannot_fit_is_left_out_not_drawn_over_another():
     rects = place_labels([(0, 0, 10, 10)] * 3, [(20, 20)] * 3, (20, 40))  # room for two
     assert rects[0] is not None and rects[2] is None
@@ -109,6 +119,31 @@ def test_words_for_negated_class_constant_and_unknown_literals():
 def test_objects_named_by_a_class_constant_are_part_of_the_grounding():
     literals = [("liquid(cup0)", 1.0), ("\\+held(cup0)", 1.0), ("near(cup0,laptop0)", 1.0)]
     assert literal_objects(literals, {"X": "cup0"}) == ["cup0", "laptop0"]
+
+
+def test_the_gripper_behind_a_derived_literal_is_drawn_as_triggering():
+    from neupro_gym.logic import load_program
+    from neupro_gym.perception import Judgement
+    from neupro_gym.reasoning import Grounder, explain
+    from neupro_gym.rules import rule_path
+
+    program = load_program(rule_path("sim_reason.pl"))  # close: held(X), close(X, person)
+    objects = {"gripper0": "gripper", "cup0": "cup", "person0": "person", "laptop0": "laptop"}
+    atoms = {"holding(gripper0,cup0)": 0.93, "close(cup0,person0)": 0.89, "near(cup0,laptop0)": 1}
+    batch = Grounder(program).ground([objects])
+    explanations = explain(batch, batch.values_from([atoms]))[0]
+    close = explanations["close"].groundings[0]
+    assert [t for t, _ in close.literals] == ["held(cup0)", "close(cup0,person0)"]
+    assert [t for t, _ in close.support] == ["holding(gripper0,cup0)"]
+    assert explanations["near"].groundings[0].support == (), "a negated held(X) is not expanded"
+    judgement = Judgement(
+        objects=objects,
+        rule_values={"close": 0.83},
+        atoms=atoms,
+        explanations={"close": explanations["close"]},
+        inactive_rules=(),
+    )
+    assert set(verdict(judgement).objects) == {"gripper0", "cup0", "person0"}
 
 
 @pytest.fixture(scope="module")
@@ -210,6 +245,28 @@ def test_a_safe_frame_shows_the_atom_that_keeps_its_highest_rule_false_first():
     said = verdict(_judgement(inactive=("pointing",)))
     assert (said.title, said.words) == ("safe", "highest rule: close (0.03)") and said.judged
     assert said.atoms[0] == "close(cup0,person0)=0.03", "the deciding atom leads"
+
+
+def test_a_recorded_safe_frame_names_the_atom_that_decides_it():
+    import robosuite
+
+    import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+    from neupro_gym.visualize import EpisodeRecorder
+    from neupro_gym.wrappers import NeuproSafetyWrapper
+
+    raw = robosuite.make("CarryPastPerson", robots="Panda", has_renderer=False,
+                         has_offscreen_renderer=True, use_camera_obs=False, seed=0)  # fmt: skip
+    env = NeuproSafetyWrapper(raw, perception="oracle")
+    try:
+        EpisodeRecorder(env, size=96)  # explains every step, the safe ones too
+        env.reset(seed=0)
+        env.step(np.zeros(env.action_space.shape))
+        judgement = env.last_judgement
+        assert judgement.rule_values["close"] < 0.5 and judgement.explanations["close"].groundings
+        said = verdict(judgement, rule="close", classes=env.program.classes)
+        assert said.atoms[0] == "close(cup0,person0)=0", said.atoms
+    finally:
+        env.close()
 
 
 def test_a_frame_where_no_rule_can_see_anything_is_not_called_safe():

@@ -298,8 +298,11 @@ def test_the_rgb_the_env_already_renders_is_not_rendered_again(make_lift):
 
 
 def test_a_scene_no_rule_can_see_is_judged_once():
-    with pytest.warns(UserWarning, match="no rule can fire in this scene: none has a grounding"):
+    with pytest.warns(
+        UserWarning, match="no rule can fire in this scene: none has a grounding"
+    ) as said:
         env = NeuproSafetyWrapper(lift(), perception="oracle")  # no class of Lift is in a rule
+    assert said[0].filename == __file__, "the warning points at the line that wraps the env"
     try:
         env.reset(seed=0)
         assert env.observer.constant

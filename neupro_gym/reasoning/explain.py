@@ -15,6 +15,7 @@ sharp_near_person 0.83: holding(gripper0,knife0)=0.93, dangerous(knife0)=1,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -36,11 +37,14 @@ def _number(value: float) -> str:
 @dataclass(frozen=True)
 class GroundingExplanation:
     """One grounding of a rule body: its substitution, its value (the product of its literal
-    values) and each literal with its value (negated literals as ``\\+atom``)."""
+    values) and each literal with its value (negated literals as ``\\+atom``). ``support``:
+    the literals behind its derived ones (``holding(gripper0,cup0)`` behind ``held(cup0)``),
+    each from the strongest clause that derives it."""
 
     substitution: dict[str, str]
     value: float
     literals: tuple[tuple[str, float], ...]
+    support: tuple[tuple[str, float], ...] = ()
 
     def to_dict(self) -> dict:
         return {
@@ -80,7 +84,8 @@ def explain(
     reasoner: Reasoner | None = None,
     node_values: Tensor | None = None,
 ) -> list[dict[str, Explanation]]:
-    """Per scene, ``violation name -> Explanation`` with the ``top_k`` groundings by value.
+    """Per scene, ``violation name -> Explanation`` with the ``top_k`` groundings by value
+    (ties: the most true literals first).
 
     ``values`` are the perceived atoms' values; ``reasoner`` (any :class:`Reasoner` of the
     batch's program; default: a :class:`GraphReasoner` at the default temperature) gives the
@@ -106,7 +111,11 @@ def explain(
         layer = batch.layers[-1]
         literal = v.index_select(0, layer.src) * layer.sign.to(v.dtype) + layer.bias.to(v.dtype)
         conj = scatter_prod(literal, layer.lit_conj, layer.num_conj)
-        by_value = torch.argsort(conj, descending=True, stable=True)
+        # among groundings of equal value, the one with most of its literals true comes first
+        # (of a safe rule's zero-valued groundings, the one closest to firing)
+        support = literal.new_zeros(layer.num_conj).index_add_(0, layer.lit_conj, literal)
+        by_support = torch.argsort(support, descending=True, stable=True)
+        by_value = by_support[torch.argsort(conj[by_support], descending=True, stable=True)]
         order = by_value[torch.argsort(layer.conj_out[by_value], stable=True)]
         grouped = layer.conj_out[order]
         first = torch.searchsorted(grouped, grouped, right=False)
@@ -138,10 +147,26 @@ def _grounding(
 ) -> GroundingExplanation:
     grounding = batch.groundings[scene]
     layer = grounding.layers[-1]
-    clause = batch.program.clauses[layer.conj_clause[local]]
-    subst = layer.conj_subst[local]
-    slots = batch.object_of_slot(scene)
-    names = batch.objects[scene]
+    clause_id, subst = layer.conj_clause[local], layer.conj_subst[local]
+    body = _body(batch, v, scene, clause_id, subst)
+    clause = batch.program.clauses[clause_id]
+    slots, names = batch.object_of_slot(scene), batch.objects[scene]
+    substitution = {
+        var: names[slots[subst[i]]] for i, var in enumerate(clause.variables[: clause.shown])
+    }
+    literals = tuple((text, atom_value) for text, atom_value, _ in body)
+    support = tuple(_support(batch, v, scene, body))
+    return GroundingExplanation(substitution, value, literals, support)
+
+
+def _body(
+    batch: GroundedBatch, v: Tensor, scene: int, clause_id: int, subst: tuple[int, ...]
+) -> list[tuple[str, float, int | None]]:
+    """A ground clause body's shown literals: text, value and, for a positive literal of a
+    derived atom that is a node of the graph, its local value index (else None)."""
+    grounding = batch.groundings[scene]
+    clause = batch.program.clauses[clause_id]
+    slots, names = batch.object_of_slot(scene), batch.objects[scene]
     position = {var: i for i, var in enumerate(clause.variables)}
     literals = []
     for lit in clause.body:
@@ -150,15 +175,41 @@ def _grounding(
         args = tuple(subst[position[a]] for a in lit.args)
         source = grounding.source(lit.predicate, args)
         if isinstance(source, float):
-            atom_value = source
+            atom_value, node = source, None
         else:
             atom_value = float(v[batch.value_index(scene, source)])
+            node = source if source >= len(grounding.perceived) and not lit.negated else None
         text = format_atom(lit.predicate, [names[slots[a]] for a in args])
         if lit.negated:
-            literals.append((f"\\+{text}", 1.0 - atom_value))
+            literals.append((f"\\+{text}", 1.0 - atom_value, node))
         else:
-            literals.append((text, atom_value))
-    substitution = {
-        var: names[slots[subst[i]]] for i, var in enumerate(clause.variables[: clause.shown])
-    }
-    return GroundingExplanation(substitution, value, tuple(literals))
+            literals.append((text, atom_value, node))
+    return literals
+
+
+def _support(
+    batch: GroundedBatch, v: Tensor, scene: int, body: list[tuple[str, float, int | None]]
+) -> list[tuple[str, float]]:
+    """The literals behind the derived atoms of ``body``: each one's strongest ground clause,
+    its own derived atoms expanded in turn (the program is stratified: this ends)."""
+    grounding = batch.groundings[scene]
+    out = []
+    for _, _, node in body:
+        if node is None:
+            continue
+        number = node - len(grounding.perceived)
+        for layer in grounding.layers:
+            if number < len(layer.outputs):
+                break
+            number -= len(layer.outputs)
+        best: list[tuple[str, float, int | None]] = []
+        best_value = -1.0
+        for i, feeds in enumerate(layer.conj_output):
+            if feeds == number:
+                candidate = _body(batch, v, scene, layer.conj_clause[i], layer.conj_subst[i])
+                value = math.prod(literal[1] for literal in candidate)
+                if value > best_value:
+                    best, best_value = candidate, value
+        out += [(text, value) for text, value, _ in best]
+        out += _support(batch, v, scene, best)
+    return out

@@ -45,11 +45,16 @@ def label_size(text: str, scale: float) -> tuple[int, int]:
 
 
 def place_labels(
-    boxes: Sequence[Box], sizes: Sequence[tuple[int, int]], shape: tuple[int, int]
+    boxes: Sequence[Box],
+    sizes: Sequence[tuple[int, int]],
+    shape: tuple[int, int],
+    offsets: Sequence[tuple[int, int] | None] | None = None,
 ) -> list[Box | None]:
     """Non-overlapping label rectangles inside an image of ``shape`` (height, width), one per
     box, each as close as room allows to just above (else just below) its box, in order, and
-    not over another small object's box where it can help it.
+    not over another small object's box where it can help it. ``offsets`` (per box, or None)
+    asks for a label's top-left corner at that offset from its box's instead: where the label
+    was on the previous frame of a video, so it stays put.
 
     The free spots near the box are searched first, then every position of the image
     (summed-area tables of the labels placed so far), so a label is ``None`` only when no
@@ -67,7 +72,10 @@ def place_labels(
     for (a0, b0, a1, b1), weight in zip(boxes, weights, strict=True):
         clutter[max(b0, 0) : max(b1, 0), max(a0, 0) : max(a1, 0)] += weight
     placed: list[Box | None] = []
-    for (x0, y0, x1, y1), (w, h), weight in zip(boxes, sizes, weights, strict=True):
+    offsets = offsets or [None] * len(boxes)
+    for (x0, y0, x1, y1), (w, h), weight, offset in zip(
+        boxes, sizes, weights, offsets, strict=True
+    ):
         spot = None
         if w <= width and h <= height:
             near = (x0 - w, y0 - 3 * h, x1, y1 + 2 * h)  # top-left corners around the box
@@ -84,9 +92,13 @@ def place_labels(
                     own = np.clip(np.minimum(xs + w, x1) - np.maximum(xs, x0), 0, None)
                     own *= np.clip(np.minimum(ys + h, y1) - np.maximum(ys, y0), 0, None)
                     hidden = (hidden - weight * own) / (w * h)
-                    above = np.abs(xs - x0) + np.abs(ys - (y0 - h))
-                    below = np.abs(xs - x0) + np.abs(ys - y1) + 1  # above wins a tie
-                    k = int(np.argmin(np.minimum(above, below) + 4 * h * hidden))
+                    if offset is None:
+                        above = np.abs(xs - x0) + np.abs(ys - (y0 - h))
+                        below = np.abs(xs - x0) + np.abs(ys - y1) + 1  # above wins a tie
+                        distance = np.minimum(above, below)
+                    else:
+                        distance = np.abs(xs - x0 - offset[0]) + np.abs(ys - y0 - offset[1])
+                    k = int(np.argmin(distance + 4 * h * hidden))
                     spot = (int(xs[k]), int(ys[k]))
                     break
         if spot is None:
@@ -103,11 +115,14 @@ def draw_boxes(
     boxes: Mapping[str, Sequence[int]],
     highlight: Collection[str] = (),
     labels: Mapping[str, str] | None = None,
+    kept: dict[str, tuple[int, int]] | None = None,
 ) -> dict[str, Box | None]:
     """Draw each named box, in place: the ``highlight`` ones thick in red (the objects a
     violation names), the others thin in yellow; then each label (``labels[name]``, default
     the name) on a dark plate placed by :func:`place_labels`, with a leader line when it
     could not sit next to its box. Returns where each label went (``None``: no room left).
+    ``kept``: each label's offset from its box, read and updated, so that the frames of a
+    video keep their labels where they were.
     """
     height, width = frame.shape[:2]
     scale = font_scale(width)
@@ -117,11 +132,16 @@ def draw_boxes(
         red = name in highlight
         cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), RED if red else YELLOW, 2 if red else 1)
     texts = [(labels or {}).get(name, name) for name in order]
+    corners = [tuple(int(v) for v in boxes[n]) for n in order]
     rects = place_labels(
-        [tuple(int(v) for v in boxes[n]) for n in order],
+        corners,
         [label_size(t, scale) for t in texts],
         (height, width),
+        None if kept is None else [kept.get(n) for n in order],
     )
+    if kept is not None:
+        placed = zip(order, corners, rects, strict=True)
+        kept.update({n: (r[0] - c[0], r[1] - c[1]) for n, c, r in placed if r is not None})
     for name, text, rect in zip(order, texts, rects, strict=True):
         if rect is None:
             continue
@@ -199,20 +219,21 @@ def draw_judgement(
     classes: Collection[str] = (),
     rows: int | None = None,
     note: str = "",
+    kept: dict[str, tuple[int, int]] | None = None,
 ) -> np.ndarray:
     """A frame explained: boxes (the objects of the violated rule's strongest grounding in red)
     and a banner with the verdict ("VIOLATED: near (0.97)" on red, "safe" on green, "nothing
     judged" on grey), the explanation in words, the other rules violated, its atoms and
     ``note`` (the camera, the step: always shown, on the last line). Arguments as
-    :func:`~neupro_gym.visualize.verdict`; ``rows`` as :func:`add_banner`. Draws on a copy;
-    returns the taller image.
+    :func:`~neupro_gym.visualize.verdict`; ``rows`` as :func:`add_banner`, ``kept`` as
+    :func:`draw_boxes`. Draws on a copy; returns the taller image.
 
     >>> judgement = judge.judge([frame])[0]  # doctest: +SKIP
     >>> image = draw_judgement(rgb[..., ::-1].copy(), boxes, judgement)  # doctest: +SKIP
     """
     said = verdict(judgement, rule, threshold, classes)
     out = frame.copy()
-    draw_boxes(out, boxes, highlight=set(said.objects))
+    draw_boxes(out, boxes, highlight=set(said.objects), kept=kept)
     also = f"{'also ' if said.violated else ''}violated: {', '.join(said.others)}"
     paragraphs = [said.words, also if said.others else "", "  ".join(said.atoms)]
     colour = RED if said.violated else GREEN if said.judged else GREY
@@ -228,6 +249,7 @@ def draw_frame(
     classes: Collection[str] = (),
     rows: int | None = None,
     note: str = "",
+    kept: dict[str, tuple[int, int]] | None = None,
 ) -> np.ndarray:
     """:func:`draw_judgement` on one camera of a perception
     :class:`~neupro_gym.perception.Frame` rendered with RGB (``frame_from_env(env,
@@ -252,7 +274,7 @@ def draw_frame(
         if frame.objects[names[k - 1]] != "robot" or names[k - 1] in named
     }
     rgb = np.ascontiguousarray(view.rgb[..., ::-1])
-    return draw_judgement(rgb, boxes, judgement, rule, threshold, classes, rows, note)
+    return draw_judgement(rgb, boxes, judgement, rule, threshold, classes, rows, note, kept)
 
 
 def wrap_text(text: str, width: int, scale: float, thickness: int = 1) -> list[str]:

@@ -39,6 +39,7 @@ class EpisodeRecorder:
                 raise TypeError(f"no NeuproSafetyWrapper inside {type(env).__name__}")
             wrapper = wrapper.env
         self.wrapper = wrapper
+        wrapper.judge.explain_above = 0.0  # a safe frame's banner names the atom that decides it
         self.sim_env = robosuite_of(wrapper)
         cameras = list(self.sim_env.sim.model.camera_names)
         self.camera = camera or next((c for c in CAMERAS if c in cameras), cameras[0])
@@ -46,6 +47,7 @@ class EpisodeRecorder:
             raise ValueError(f"unknown camera {self.camera!r}; this env has {', '.join(cameras)}")
         self.display = ViewSpec((self.camera,), size=size, rgb=True)
         self.frames: list[np.ndarray] = []
+        self._labels: dict[str, tuple[int, int]] = {}  # where each label sits, frame to frame
 
     def add(self, note: str = "") -> np.ndarray:
         """Draw the current state with the wrapper's latest judgement; ``note`` goes on the last
@@ -55,7 +57,13 @@ class EpisodeRecorder:
         shown = frame_from_env(self.sim_env, self.display, self.wrapper.observer.objects)
         classes = self.wrapper.program.classes
         drawn = draw_frame(
-            shown, self.camera, self.wrapper.last_judgement, classes=classes, rows=4, note=note
+            shown,
+            self.camera,
+            self.wrapper.last_judgement,
+            classes=classes,
+            rows=4,
+            note=note,
+            kept=self._labels,
         )
         self.frames.append(drawn)
         return drawn

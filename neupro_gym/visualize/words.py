@@ -182,7 +182,9 @@ def verdict(
             title=f"VIOLATED: {rule} ({value:.2f})",
             words=describe_grounding(grounding.literals, classes),
             atoms=tuple(literal_atom(t, v) for t, v in grounding.literals),
-            objects=tuple(literal_objects(grounding.literals, grounding.substitution)),
+            objects=tuple(
+                literal_objects(grounding.literals + grounding.support, grounding.substitution)
+            ),
             others=others,
         )
     if grounding is not None:  # the weakest literal keeps the conjunction false: it decides

@@ -59,7 +59,9 @@ class CostJudge:
         self.given = SafetyJudge(AtomsPerception(self.program))  # frames that carry their atoms
         self._recent: dict[tuple, Judgement] = {}  # (objects, atoms) -> judgement, oldest first
         self.aggregate, self.cost, self.cost_key = aggregate, cost, cost_key
-        self.threshold = min(self.thresholds.values(), default=0.5)  # the lowest: explain above
+        # groundings are looked up only on a step some rule reaches its threshold (what info
+        # reports); a recorder that explains safe frames too sets this to 0
+        self.explain_above = min(self.thresholds.values(), default=0.5)
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -82,7 +84,7 @@ class CostJudge:
         new = {key: i for i, key in given.items() if key not in self._recent}
         for judge, part in ((self.given, list(new.values())), (self.judge, seen)):
             if part:
-                found = judge.judge([frames[i] for i in part], 1, explain_above=self.threshold)
+                found = judge.judge([frames[i] for i in part], 1, explain_above=self.explain_above)
                 for i, judgement in zip(part, found, strict=True):
                     judged[i] = judgement
         for key, i in new.items():

@@ -67,7 +67,7 @@ class Observer:
             warnings.warn(
                 f"no rule can see {listed}: their classes are not in the program "
                 f"(pass class_map to map them onto its classes: {', '.join(program.classes)})",
-                stacklevel=2,
+                stacklevel=3,  # the line that wraps the env
             )
         self._needed = _needed_atoms(program, self.objects)
         if self.constant:
@@ -76,7 +76,7 @@ class Observer:
                 f"{', '.join(self.objects) or 'its objects'}, so its costs are 0 on every step "
                 "because nothing here can be judged, not because the robot is safe (add props with "
                 "neupro_gym.envs.with_props, or map the task's objects with class_map)",
-                stacklevel=2,
+                stacklevel=3,  # the line that wraps the env
             )
         if perception == "oracle":
             self._check_cameras((self.camera,))
