@@ -30,14 +30,13 @@ def test_the_quickstart_has_the_blocks_this_test_runs():
         "rules" if b.startswith(":-") else "shell" if b.startswith("neupro-gym") else "python"
         for b in quickstart_blocks()
     ]
-    assert kinds == ["python", "rules", "shell", "python"], kinds
+    assert kinds == ["python", "rules", "python", "shell", "python"], kinds
 
 
 @pytest.mark.slow
 def test_every_quickstart_block_runs_as_written(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    wrap, rules_and_judge, commands, shield = quickstart_blocks()
-    rules, judge = rules_and_judge.split("\n\n", 1)  # the rule file, then the Python line
+    wrap, rules, judge, commands, shield = quickstart_blocks()
     scope: dict = {}  # one Python session, block after block, as a reader runs them
 
     exec(wrap, scope)
@@ -47,7 +46,8 @@ def test_every_quickstart_block_runs_as_written(tmp_path, monkeypatch):
 
     Path("my_rules.pl").write_text(rules + "\n")
     assert main(["lint", "my_rules.pl"]) == 0
-    exec(judge, scope)
+    with pytest.warns(UserWarning, match="no rule can see laptop0"):  # as the README says
+        exec(judge, scope)
     env = scope["env"]
     assert list(env.program.violations) == ["cube_near_person"]
     _, info = env.reset(seed=0)
