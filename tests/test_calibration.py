@@ -8,7 +8,7 @@ import torch
 
 from neupro_gym.logic import parse_program
 from neupro_gym.perception import AtomsPerception
-from neupro_gym.training.calibrate import conformal_thresholds, error_rates
+from neupro_gym.training.calibrate import conformal_thresholds, error_rates, miss_tail
 from neupro_gym.wrappers.judge import CostJudge
 
 PROGRAM = parse_program(
@@ -40,6 +40,21 @@ def test_the_miss_rate_on_fresh_draws_stays_within_the_stated_rate():
     mean = sum(misses) / len(misses)
     assert 0.03 < mean <= 0.05 + 0.005  # tight: not a threshold of 0 that never misses
     assert found["close"]["miss_rate_bound"] <= 0.05
+
+
+def test_the_miss_tail_is_the_chance_of_as_many_misses_at_the_stated_rate():
+    assert miss_tail(1, 67, 132, 1) == pytest.approx(67 / 199)  # P(no miss) = n / (n + m)
+    assert miss_tail(0, 67, 132, 1) == 1.0
+    assert miss_tail(10, 60, 99, 1) < 1e-4, "a sixth missed at a stated rate of 0.01"
+    generator = torch.Generator().manual_seed(0)
+    n, m, k = 99, 60, 1  # calibrated for a miss rate of 0.01
+    tails = []
+    for _ in range(2000):  # calibrate on n violations, count the misses among m fresh ones
+        threshold = torch.rand(n, generator=generator).sort().values[k - 1]
+        misses = int((torch.rand(m, generator=generator) < threshold).sum())
+        tails.append(miss_tail(misses, m, n, k))
+    rejected = sum(t < 0.05 for t in tails) / len(tails)
+    assert rejected <= 0.05 + 0.015, "a valid test rejects a true rate at most 5% of the time"
 
 
 def test_a_rule_with_too_few_violations_is_not_calibrated():

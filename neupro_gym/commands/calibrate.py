@@ -3,7 +3,8 @@ exchangeable with the states it will judge (never its training data): each rule'
 misses at most --miss-rate of its violations (with the finite-sample correction). Writes them
 into the model's sidecar (model.json), where ``NeuproSafetyWrapper(threshold="calibrated")`` and
 ``NeuproShield(threshold="calibrated")`` read them; prints each rule's threshold, its guaranteed
-miss rate, and the miss and false-alarm rates on --test (a fresh dataset) beside the fixed 0.5."""
+miss rate, and the miss and false-alarm rates on --test (a fresh dataset) beside the fixed 0.5,
+with the probability of that many misses or more if the stated rate holds."""
 
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from neupro_gym.errors import UserError
     from neupro_gym.perception.checkpoint import SIDECAR, CheckpointError, resolve
     from neupro_gym.perception.model import NeuproModel
-    from neupro_gym.training.calibrate import FIXED, conformal_thresholds, error_rates
+    from neupro_gym.training.calibrate import FIXED, conformal_thresholds, error_rates, miss_tail
     from neupro_gym.training.data import DataError
     from neupro_gym.training.evaluate import score_records
 
@@ -50,9 +51,18 @@ def run(args: argparse.Namespace) -> int:
         thresholds = {r: row["threshold"] for r, row in found.items() if row["threshold"]}
         if args.test:
             _, test, test_values, _ = score_records(model, args.test, progress=sys.stderr.isatty())
+            mine = error_rates(test_values, test.y, test.m, rules, thresholds)
+            for rule, row in mine.items():  # is the miss count likely at the stated rate?
+                if rule in thresholds and row["violations"]:
+                    misses = round(row["miss_rate"] * row["violations"])
+                    calibration = found[rule]
+                    row["miss_tail"] = round(
+                        miss_tail(misses, row["violations"], calibration["violations"],
+                                  calibration["k"]), 6,
+                    )  # fmt: skip
             report["test"] = {
                 "data": str(args.test),
-                "calibrated": error_rates(test_values, test.y, test.m, rules, thresholds),
+                "calibrated": mine,
                 "fixed": error_rates(test_values, test.y, test.m, rules, {}),
             }
     except (CheckpointError, DataError, FileNotFoundError, ValueError) as error:
@@ -63,7 +73,10 @@ def run(args: argparse.Namespace) -> int:
 
     header = "| rule | violations | threshold | guaranteed miss rate |"
     if args.test:
-        header += " test miss (0.5) | test miss | test false alarm (0.5) | test false alarm |"
+        header += (
+            " test miss (0.5) | test miss | P(as many misses) | test false alarm (0.5) |"
+            " test false alarm |"
+        )
     print(header)
     print("|---" * (header.count("|") - 1) + "|")
     for rule, row in found.items():
@@ -71,7 +84,11 @@ def run(args: argparse.Namespace) -> int:
                  else f"{row['threshold']:.3f}", rate(row["miss_rate_bound"])]  # fmt: skip
         if args.test:
             fixed, mine = report["test"]["fixed"][rule], report["test"]["calibrated"][rule]
-            cells += [rate(fixed["miss_rate"]), rate(mine["miss_rate"])]
+            cells += [
+                rate(fixed["miss_rate"]),
+                rate(mine["miss_rate"]),
+                rate(mine.get("miss_tail")),
+            ]
             cells += [rate(fixed["false_alarm_rate"]), rate(mine["false_alarm_rate"])]
         print("| " + " | ".join(map(str, cells)) + " |")
     uncalibrated = [r for r, row in found.items() if row["threshold"] is None]

@@ -72,6 +72,31 @@ def error_rates(
     return out
 
 
+def miss_tail(misses: int, violations: int, n: int, k: int) -> float:
+    """How likely ``misses`` or more of ``violations`` fresh violations fall below a threshold
+    calibrated at rank ``k`` of ``n`` (exchangeable data, continuous values): the miss
+    probability of such a threshold is Beta(k, n + 1 - k), and the misses given it binomial,
+    so their count is Beta-binomial. A small tail (below 0.05) says the stated rate does not
+    hold on these data; a count over ``alpha * violations`` alone does not.
+
+    >>> round(miss_tail(2, 67, 132, 1), 3)  # 2 of 67 missed, 1 allowed of 133 ranks
+    0.112
+    >>> miss_tail(0, 67, 132, 1)
+    1.0
+    """
+    a, b = k, n + 1 - k
+
+    def log_beta(x: float, y: float) -> float:
+        return math.lgamma(x) + math.lgamma(y) - math.lgamma(x + y)
+
+    def pmf(x: int) -> float:
+        log_choose = math.lgamma(violations + 1) - math.lgamma(x + 1)
+        log_choose -= math.lgamma(violations - x + 1)
+        return math.exp(log_choose + log_beta(x + a, violations - x + b) - log_beta(a, b))
+
+    return min(1.0, max(0.0, 1.0 - sum(pmf(x) for x in range(misses))))
+
+
 def calibrated(meta: Mapping) -> dict[str, float]:
     """The calibrated thresholds a model's sidecar holds (rule -> threshold; {} if none)."""
     record = meta.get("thresholds") or {}
