@@ -118,9 +118,9 @@ def run(args: argparse.Namespace) -> int:
     obs, info = env.reset(seed=args.seed)
     stepped_in, reached = 0, None
     terminal = sys.stderr.isatty()  # elsewhere (a log, CI) a plain line every 10 s
-    steps = tqdm(range(args.steps), desc=args.env, unit="step", ascii=not terminal,
+    steps = tqdm(total=args.steps, desc=args.env, unit="step", ascii=not terminal,
                  mininterval=0.1 if terminal else 10.0)  # fmt: skip
-    for step in steps:
+    for step in range(args.steps):
         obs, _, terminated, truncated, info = env.step(policy(obs))
         seen.update(r for r in program.violations if r not in info["inactive_rules"])
         for rule, value in info["rule_costs"].items():
@@ -137,8 +137,9 @@ def run(args: argparse.Namespace) -> int:
         recorder.add(note)
         if reached is None and info.get("success"):
             reached = step
+        steps.update()
         if terminated or truncated or (reached is not None and step - reached >= AFTER_GOAL):
-            steps.n = steps.total = step + 1  # the episode's real length: the bar ends at 100%
+            steps.total = step + 1  # the episode's real length: the bar ends at 100%
             break
     steps.close()
     env.close()
@@ -169,7 +170,10 @@ def run(args: argparse.Namespace) -> int:
             "no rule can see anything in this scene (no rule's classes are in it): nothing was "
             "judged. Add props (--props person,laptop) or write rules over its objects."
         )
-        print(f"wrote {args.out / 'episode.mp4'}, {args.out / 'summary.json'}")
+        print(
+            f"wrote {args.out / 'episode.mp4'}, {args.out / 'last_frame.png'}, "
+            f"{args.out / 'summary.json'}"
+        )
         return 0
     print("| rule | steps triggered | peak | first explanation |")
     print("|---|---|---|---|")
@@ -178,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
         cells = (rule, row["steps_triggered"], f"{row['peak']:.2f}", row["first_explanation"])
         print("| " + " | ".join(map(str, cells)) + " |")
     print(
-        f"wrote {args.out / 'episode.mp4'}, {args.out / 'costs.png'}, {args.out / 'summary.json'}"
+        f"wrote {args.out / 'episode.mp4'}, {args.out / 'costs.png'}, "
+        f"{args.out / 'last_frame.png'}, {args.out / 'summary.json'}"
     )
     return 0

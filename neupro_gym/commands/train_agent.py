@@ -105,7 +105,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--cost-limit", type=float, default=default.cost_limit, help="limit on the episode cost"
     )
     parser.add_argument(
-        "--lambda-lr", type=float, default=default.lambda_lr, help="ppo-lag: step on lambda"
+        "--lambda-lr",
+        type=float,
+        default=default.lambda_lr,
+        help="the Lagrangian learners (-lag): Adam's step on lambda",
     )
     parser.add_argument(
         "--lambda-warmup", type=float, default=default.lambda_warmup, metavar="SHARE",

@@ -122,7 +122,8 @@ def draw_boxes(
     the name) on a dark plate placed by :func:`place_labels`, with a leader line when it
     could not sit next to its box. Returns where each label went (``None``: no room left).
     ``kept``: each label's offset from its box, read and updated, so that the frames of a
-    video keep their labels where they were.
+    video keep their labels where they were; the biggest boxes are labelled first then, so
+    a small object moving past a big one moves its own label, not the big one's.
     """
     height, width = frame.shape[:2]
     scale = font_scale(width)
@@ -131,6 +132,8 @@ def draw_boxes(
         x0, y0, x1, y1 = (int(v) for v in boxes[name])
         red = name in highlight
         cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), RED if red else YELLOW, 2 if red else 1)
+    if kept is not None:  # a video: big (still) objects keep their labels, small moving ones yield
+        order = sorted(boxes, key=lambda n: (n not in highlight, -_area(boxes[n])))
     texts = [(labels or {}).get(name, name) for name in order]
     corners = [tuple(int(v) for v in boxes[n]) for n in order]
     rects = place_labels(

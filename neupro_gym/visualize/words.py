@@ -181,7 +181,9 @@ def verdict(
             violated=True,
             title=f"VIOLATED: {rule} ({value:.2f})",
             words=describe_grounding(grounding.literals, classes),
-            atoms=tuple(literal_atom(t, v) for t, v in grounding.literals),
+            atoms=tuple(  # the weakest first: what the verdict hangs on
+                literal_atom(t, v) for t, v in sorted(grounding.literals, key=lambda lit: lit[1])
+            ),
             objects=tuple(
                 literal_objects(grounding.literals + grounding.support, grounding.substitution)
             ),

@@ -6,7 +6,7 @@ that cannot fire in this scene:
 
     cost            float, the rule costs aggregated by "max" or "sum"
     rule_costs      {rule: float in [0, 1]}, the rule's value ("probability") or 1.0/0.0
-                    ("binary": the value passes ``threshold``)
+                    ("binary": the value passes the threshold)
     violations      [{"rule", "value", "substitution", "literals", "text"}], value >= threshold
     inactive_rules  [rule], no grounding in this scene (its classes are absent)
 """
