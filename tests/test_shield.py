@@ -144,6 +144,31 @@ def test_a_fast_agent_is_turned_back_before_it_reaches_the_person():
     assert violating["default"] == violating["stop"] == 0
 
 
+def test_with_no_safe_candidate_the_shield_keeps_to_the_stop_it_verified():
+    """The arm drifts on for steps after a move (a Cartesian controller's goal follows the
+    moving hand), so the candidates of a step can all fail where the last step's look-ahead
+    proved its no-move steps safe. The shield then executes those, and the arm stops short of
+    the person; only once they run out is an unsafe action executed."""
+    raw = make()
+    policy = make_policy("scripted-unsafe", raw, seed=0)
+
+    def only_the_proposed(action):  # no replacement can be safe
+        return [action]
+
+    stop = 3
+    env = NeuproSafetyWrapper(
+        NeuproShield(raw, perception="oracle", stop=stop, candidates=only_the_proposed),
+        perception="oracle",
+    )
+    rows = episode(env, policy, steps_=80)
+    shield = [info["shield"] for *_, info in rows]
+    first = next(k for k, s in enumerate(shield) if s["intervened"])
+    assert [s["planned"] for s in shield[first : first + stop + 1]] == [True] * stop + [False]
+    assert not any(info["cost"] >= 0.5 for *_, info in rows[: first + stop])
+    assert rows[first + stop][2]["cost"] >= 0.5, "the test can fail: past the plan, it breaks"
+    assert all(s["action"][:3] == [0.0, 0.0, 0.0] for s in shield[first : first + stop])
+
+
 def test_a_shield_started_inside_a_violation_finds_the_way_out():
     raw = make()
     shield = NeuproShield(raw, perception="oracle")

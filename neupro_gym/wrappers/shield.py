@@ -11,14 +11,17 @@ executed; otherwise the candidates (``candidates(action)``: by default the actio
 its translation turned by 45 and 90 degrees either way, no move and the move reversed (backing
 off: the way out when the arm's momentum carries it in under every other), then
 ``backup(observation)`` if given) are looked ahead in turn, and the safe one closest to the
-proposed action is executed; if none is safe, each is looked ahead again ``escape`` steps kept
-up, and the one with the fewest violating states is executed (the one that gets out soonest).
-``info["shield"]`` says what happened:
+proposed action is executed. If none is safe, the shield keeps to the plan it verified on the
+last step (the rest of that step's look-ahead: with ``stop``, its steps of no move), whose next
+state it judged safe then; only with no plan left is each candidate looked ahead again
+``escape`` steps kept up, and the one with the fewest violating states executed (the one that
+gets out soonest). ``info["shield"]`` says what happened:
 
     intervened   bool, the proposed action was replaced
     rule, value  the rule the proposed action would break and its value (None, 0.0 if none)
     text         that violation's explanation in words
     candidates   how many actions were looked ahead
+    planned      the executed action is the next of the last verified plan
     action       the executed action (a list)
     cost         the executed action's predicted value of its worst rule
 
@@ -156,11 +159,20 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         self.horizon, self.stop, self.escape = horizon, stop, escape
         self.candidates, self.backup, self.penalty = candidates, backup, float(penalty)
         self._observation: Any = None
+        self._plan: list[np.ndarray] = []  # the actions after the executed one, verified safe
+        self._plan_value = 0.0  # the worst rule's value along them
         self.last_judgement = None  # the judgement of the proposed action's predicted state
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._observation, info = self.env.reset(seed=seed, options=options)
+        self._plan = []
         return self._observation, info
+
+    def _verified(self, action: np.ndarray, value: float) -> None:
+        """``action`` was looked ahead and found safe: what its look-ahead went on with after
+        its first step is the plan to keep to if nothing is safe on the next."""
+        self._plan = [action] * (self.horizon - 1) + [stop_action(action)] * self.stop
+        self._plan_value = value
 
     def step(self, action):
         proposed = np.asarray(action, dtype=np.float32)
@@ -169,8 +181,10 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         ahead = self.look_ahead(proposed, snapshot, first_violation=True)
         self.last_judgement = ahead.judgement
         report: dict[str, Any] = {"intervened": False, "rule": None, "value": 0.0, "text": ""}
-        executed, executed_value, tried = proposed, ahead.value, 1
-        if ahead.unsafe:  # a rule reaches its threshold: find a replacement
+        executed, executed_value, tried, planned = proposed, ahead.value, 1, False
+        if not ahead.unsafe:
+            self._verified(proposed, ahead.value)
+        else:  # a rule reaches its threshold: find a replacement
             text = violation(ahead.judgement, ahead.rule, self.program.classes)["text"]
             report.update(intervened=True, rule=ahead.rule, value=ahead.value, text=text)
             options = list(self.candidates(proposed))
@@ -184,13 +198,19 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
                 distance = float(np.linalg.norm(option - proposed))
                 if not found.unsafe and (best is None or distance < best[0]):
                     best = (distance, option, found.value)
-            if best is None:  # none is safe: the one that gets out soonest if kept up
+            if best is not None:
+                self._verified(best[1], best[2])
+            elif self._plan:  # none is safe: keep to the last verified plan
+                best = (None, self._plan.pop(0), self._plan_value)
+                planned = True
+            else:  # none is safe and no plan is left: the one that gets out soonest if kept up
                 for option in options:
                     found = self.look_ahead(option, snapshot, horizon=self.escape)
                     tried += 1
                     key = (found.violating, found.excess)
                     if best is None or key < best[0]:
                         best = (key, option, found.value)
+                self._plan = []
             assert best is not None
             _, executed, executed_value = best
         observation, reward, terminated, truncated, info = self.env.step(executed)
@@ -199,7 +219,9 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
             reward = float(reward) - self.penalty
         if SHIELD_KEY in info:
             raise KeyError(f"the inner env already writes info[{SHIELD_KEY!r}]")
-        report.update(candidates=tried, action=executed.tolist(), cost=float(executed_value))
+        report.update(
+            candidates=tried, planned=planned, action=executed.tolist(), cost=float(executed_value)
+        )
         return observation, reward, terminated, truncated, {**info, SHIELD_KEY: report}
 
     def look_ahead(
