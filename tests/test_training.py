@@ -148,6 +148,34 @@ def test_oracle_atoms_train_the_atoms_no_rule_reads(data):
         assert accuracy > _every_atom_accuracy(rules_only, dataset, predicate)[0] + 0.1, predicate
 
 
+def test_one_head_trains_on_from_a_saved_model_and_the_others_stay_as_they_were(
+    data, tmp_path, capsys
+):
+    dataset = Dataset.open(data)
+    base = tmp_path / "base"
+    assert main(["train", "--data", str(data), "--out", str(base), "--epochs", "3"]) == 0
+    before = NeuproModel.load(base)
+    out = tmp_path / "tuned"
+    args = ["train", "--data", str(data), "--out", str(out), "--init", str(base), "--heads"]
+    assert main([*args, "near", "--epochs", "25", "--predicate-labels", "all"]) == 0
+    after = NeuproModel.load(out)
+    old, new = before.heads.state_dict(), after.heads.state_dict()
+    changed = {key for key in old if not torch.equal(old[key], new[key])}
+    assert changed and all(key.startswith("heads.near.") for key in changed), changed
+    accuracy, _ = _every_atom_accuracy(after, dataset, "near")
+    assert accuracy > _every_atom_accuracy(before, dataset, "near")[0] + 0.1
+    training = json.loads((out / "model.json").read_text())["training"]
+    assert training["init"] == str(base) and training["heads"] == ["near"]
+    assert training["init_training"]["epochs"] == 3  # where the other heads come from
+    capsys.readouterr()
+    assert main([*args, "far", "--overwrite"]) == 2
+    assert "no head for far: the model's heads are" in capsys.readouterr().err
+    assert (
+        main(["train", "--data", str(data), "--out", str(tmp_path / "x"), "--heads", "near"]) == 2
+    )
+    assert "give init" in capsys.readouterr().err
+
+
 def test_the_papers_or_trains_and_reloads_with_it(data, tmp_path, capsys):
     out = tmp_path / "lse"
     args = ["train", "--data", str(data), "--out", str(out), "--epochs", "2", "--softor"]

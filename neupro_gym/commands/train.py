@@ -69,6 +69,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(the model then needs the RGB render pass; an ablation)",
     )
     parser.add_argument(
+        "--init",
+        metavar="MODEL",
+        help="train on from a saved model ('default': the shipped one): its features, heads and "
+        "input statistics; --hidden, --layers, --softor and --rgb are then its own",
+    )
+    parser.add_argument(
+        "--heads",
+        nargs="+",
+        default=[],
+        metavar="PREDICATE",
+        help="train only these predicates' heads (with --init): every other head keeps its "
+        "weights, so rules that read none of them judge as before",
+    )
+    parser.add_argument(
         "--overwrite", action="store_true", help="replace a model already in MODEL_DIR"
     )
     add_detector_arguments(parser)
@@ -95,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
     from neupro_gym.errors import UserError
     from neupro_gym.logic import ProgramError
+    from neupro_gym.perception.checkpoint import CheckpointError
     from neupro_gym.training import TrainConfig, evaluate_model, train_model
     from neupro_gym.training.curves import save_curves
     from neupro_gym.training.data import DataError, Dataset
@@ -122,9 +137,11 @@ def run(args: argparse.Namespace) -> int:
             rgb=args.rgb,
             detector=args.detector or "segmentation",
             detector_path=str(args.detector_path) if args.detector_path else None,
+            init=args.init,
+            heads=tuple(args.heads),
         )
         model = train_model(datasets, config)
-    except (DataError, ProgramError, FileNotFoundError, ValueError) as error:
+    except (CheckpointError, DataError, ProgramError, FileNotFoundError, ValueError) as error:
         raise UserError(str(error)) from None
     validation = [r for r in dataset.records if r.group == model.training_record["val_group"]]
     metrics = (

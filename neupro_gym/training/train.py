@@ -14,6 +14,12 @@ oracle atoms (the supervised upper bound). One test group of the training data (
 is held out for early stopping; the weights of the epoch with the best validation rule
 accuracy are kept. Deterministic for a seed.
 
+``init`` starts from a saved model (its features, heads and input statistics) and ``heads``
+trains only the named predicates' heads: every other head keeps its weights bit for bit, so
+every rule that reads none of them judges as before. A joint run stops when the pooled
+validation score stops rising, which can leave a predicate with few atoms under-trained; this
+trains it on.
+
 >>> model = train_model("data/sim_reason", TrainConfig(epochs=40, seed=0))  # doctest: +SKIP
 >>> model.save("models/mine")  # doctest: +SKIP
 """
@@ -51,7 +57,9 @@ class TrainConfig:
     detecting in the first camera, the only one the features then use); ``softor``: the
     reasoner's or, ``"smooth"`` (ours) or ``"logsumexp"`` (the paper's, normalised as NSFR);
     ``rgb``: each object's features also get an embedding of its RGB crops, learnt with the
-    heads (the model then needs the RGB pass).
+    heads (the model then needs the RGB pass); ``init``: a saved model to train on from (its
+    architecture and features; the settings of a fresh model are then ignored); ``heads``: the
+    predicates whose heads train (default: all), the others frozen.
     """
 
     epochs: int = 40
@@ -75,6 +83,8 @@ class TrainConfig:
     detector_path: str | None = None
     softor: str = "smooth"
     rgb: bool = False
+    init: str | None = None
+    heads: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.detector not in ("segmentation", "grounding-dino"):
@@ -88,6 +98,8 @@ class TrainConfig:
                 f"predicate_labels must be 'none' or 'all', not {self.predicate_labels!r}"
             )
         resolve_softor(self.softor)
+        if self.heads and self.init is None:
+            raise ValueError("heads names heads of a trained model to train on: give init")
         if self.epochs < 1 or self.batch_size < 1:
             raise ValueError("epochs and batch_size must be at least 1")
 
@@ -117,10 +129,14 @@ def select(records: Sequence[Observation], config: TrainConfig) -> list[Observat
 
 
 def build_model(dataset: Dataset, config: TrainConfig) -> NeuproModel:
-    """A fresh model for ``dataset``'s cameras and size and the config's program."""
+    """A fresh model for ``dataset``'s cameras and size and the config's program, or the saved
+    ``config.init`` (judging the config's program if it names one)."""
     from neupro_gym.logic import parse_program
     from neupro_gym.perception.features import FeatureSpec
 
+    if config.init is not None:
+        program = load_program(config.rules) if config.rules else None
+        return NeuproModel.load(config.init, program, detector=config.detector)
     if config.rules:
         program = load_program(config.rules)
     else:
@@ -188,9 +204,25 @@ def _accuracy(rule_logits: torch.Tensor, step: Step) -> tuple[float, float]:
     return float(correct.sum()), float(step.m.sum())
 
 
-def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, float, float]:
+def _trained_heads(model: NeuproModel, names: Sequence[str]) -> list[torch.nn.Module]:
+    """The modules a run trains: every head and the crop encoder, or the heads ``names``."""
+    if not names:
+        return [model.heads]
+    unknown = [n for n in names if n not in model.heads.heads]
+    if unknown:
+        raise ValueError(
+            f"no head for {', '.join(unknown)}: the model's heads are "
+            f"{', '.join(model.heads.heads)}"
+        )
+    return [model.heads.heads[n] for n in dict.fromkeys(names)]
+
+
+def _evaluate(
+    model: NeuproModel, batcher: Batcher, size: int, predicates: Sequence[int] | None = None
+) -> tuple[float, float, float]:
     """Mean loss (rule labels only), rule accuracy and accuracy over the atoms with an oracle
-    value (the mean of the rules' atoms' and every atom's where the batcher holds every atom),
+    value (the mean of the rules' atoms' and every atom's where the batcher holds every atom;
+    only the atoms of ``predicates``, indices into the program's perceived ones, if given),
     over a batcher's records."""
     loss_sum = correct = total = 0.0
     right, counted = [0.0, 0.0], [0.0, 0.0]
@@ -202,7 +234,7 @@ def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, f
             loss_sum += float(loss) * n
             correct, total = correct + c, total + n
             logits = model.logits(step.batch, step.unary, step.pair, step.crops)
-            scored = [(logits, step.atom_target)]
+            scored = [(logits, step.atom_target, step.batch.atom_pred)]
             if step.every is not None:
                 e = step.every
                 scored.append(
@@ -211,10 +243,13 @@ def _evaluate(model: NeuproModel, batcher: Batcher, size: int) -> tuple[float, f
                             e.counts, e.scene, e.pred, e.args, step.unary, e.pair, step.crops
                         ),
                         e.target,
+                        e.pred,
                     )
                 )
-            for k, (values, target) in enumerate(scored):
+            for k, (values, target, pred) in enumerate(scored):
                 known = target >= 0
+                if predicates is not None:
+                    known &= torch.isin(pred, torch.tensor(predicates))
                 right[k] += float(((values[known] > 0).float() == target[known]).sum())
                 counted[k] += float(known.sum())
     accuracies = [r / c for r, c in zip(right, counted, strict=True) if c]
@@ -275,13 +310,20 @@ def train_model(
     every = config.predicate_labels == "all"  # every atom of the records, not only the rules'
     train_batcher = Batcher(model, train, table, all_atoms=every)
     val_batcher = Batcher(model, val, table, all_atoms=every) if val else None
-    everything = train_batcher.batch(torch.arange(len(train)))
-    binary = everything.batch.atom_args[:, -1] >= 0
-    model.heads.unary_norm.fit(everything.unary)
-    model.heads.pair_norm.fit(everything.pair[binary])
-    optimiser = torch.optim.AdamW(
-        model.heads.parameters(), lr=config.lr, weight_decay=config.weight_decay
-    )
+    if config.init is None:  # a saved model keeps the statistics its heads were trained on
+        everything = train_batcher.batch(torch.arange(len(train)))
+        binary = everything.batch.atom_args[:, -1] >= 0
+        model.heads.unary_norm.fit(everything.unary)
+        model.heads.pair_norm.fit(everything.pair[binary])
+    trained = _trained_heads(model, config.heads)
+    for parameter in model.heads.parameters():
+        parameter.requires_grad_(False)
+    parameters = [p for module in trained for p in module.parameters()]
+    for parameter in parameters:
+        parameter.requires_grad_(True)
+    optimiser = torch.optim.AdamW(parameters, lr=config.lr, weight_decay=config.weight_decay)
+    perceived = list(model.program.perceived)
+    scored = [perceived.index(p) for p in config.heads if p in perceived] if config.heads else None
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=config.epochs)
     generator = torch.Generator().manual_seed(config.seed)
     history = History()
@@ -296,12 +338,13 @@ def train_model(
             step = train_batcher.batch(index)
             loss, rule_logits = step_loss(model, step, config.predicate_labels, config.sparsity)
             optimiser.zero_grad()
-            loss.backward()
-            grads = [p.grad for p in model.heads.parameters() if p.grad is not None]
+            if loss.requires_grad:  # else the batch holds no atom of the heads that train
+                loss.backward()
+            grads = [p.grad for p in parameters if p.grad is not None]
             if not torch.isfinite(loss) or not all(torch.isfinite(g).all() for g in grads):
                 history.skipped_steps += 1  # a non-finite step is dropped, never applied
                 continue
-            torch.nn.utils.clip_grad_norm_(model.heads.parameters(), 5.0)
+            torch.nn.utils.clip_grad_norm_(parameters, 5.0)
             optimiser.step()
             c, n = _accuracy(rule_logits.detach(), step)
             loss_sum, correct, total = loss_sum + float(loss.detach()) * n, correct + c, total + n
@@ -311,7 +354,7 @@ def train_model(
         history.train_accuracy.append(correct / max(total, 1.0))
         if val_batcher is not None:
             model.eval()
-            val_loss, val_accuracy, atom_accuracy = _evaluate(model, val_batcher, 256)
+            val_loss, val_accuracy, atom_accuracy = _evaluate(model, val_batcher, 256, scored)
             history.val_loss.append(val_loss)
             history.val_accuracy.append(val_accuracy)
             if config.predicate_labels == "all":  # stop on what it learns from: rules and atoms
@@ -334,6 +377,8 @@ def train_model(
     history.frames_per_second = frames / max(history.seconds, 1e-9)
     model.history = history
     record = asdict(config)
+    if config.init is not None:
+        record["init_training"] = model.metadata.get("training")
     record.update(
         dataset=str(dataset.folder) if len(datasets) == 1 else [str(d.folder) for d in datasets],
         records=len(train),
