@@ -153,7 +153,8 @@ def test_one_head_trains_on_from_a_saved_model_and_the_others_stay_as_they_were(
 ):
     dataset = Dataset.open(data)
     base = tmp_path / "base"
-    assert main(["train", "--data", str(data), "--out", str(base), "--epochs", "3"]) == 0
+    base_args = ["--out", str(base), "--epochs", "3", "--hidden", "32"]
+    assert main(["train", "--data", str(data), *base_args]) == 0
     before = NeuproModel.load(base)
     out = tmp_path / "tuned"
     args = ["train", "--data", str(data), "--out", str(out), "--init", str(base), "--heads"]
@@ -167,6 +168,7 @@ def test_one_head_trains_on_from_a_saved_model_and_the_others_stay_as_they_were(
     training = json.loads((out / "model.json").read_text())["training"]
     assert training["init"] == str(base) and training["heads"] == ["near"]
     assert training["init_training"]["epochs"] == 3  # where the other heads come from
+    assert training["hidden"] == 32  # the saved model's architecture, whatever --hidden says
     capsys.readouterr()
     assert main([*args, "far", "--overwrite"]) == 2
     assert "no head for far: the model's heads are" in capsys.readouterr().err

@@ -35,11 +35,12 @@ def _panel(
         y = top + (height - top - bottom) * (1 - (v - lo) / (hi - lo))
         return round(x), round(y)
 
+    digits = _digits((hi - lo) / 4)
     for k in range(5):
         v = lo + (hi - lo) * k / 4
         y = xy(0, v)[1]
         cv2.line(img, (left, y), (width - right, y), GREY, 1)
-        cv2.putText(img, f"{v:.2f}", (4, y + 4), FONT, 0.35, BLACK, 1, cv2.LINE_AA)
+        cv2.putText(img, f"{v:.{digits}f}", (4, y + 4), FONT, 0.35, BLACK, 1, cv2.LINE_AA)
     for k in range(0, n, max(n // 5, 1)):
         x = xy(k, lo)[0]
         cv2.putText(img, str(k + 1), (x - 4, height - 18), FONT, 0.35, BLACK, 1, cv2.LINE_AA)
@@ -58,6 +59,15 @@ def _panel(
         cv2.line(img, (width - 110, y - 4), (width - 90, y - 4), colour, 2)
         cv2.putText(img, name, (width - 86, y), FONT, 0.38, BLACK, 1, cv2.LINE_AA)
     return img
+
+
+def _digits(step: float) -> int:
+    """Decimals that tell grid lines ``step`` apart (two at least).
+
+    >>> _digits(0.25), _digits(0.0013)
+    (2, 4)
+    """
+    return max(2, int(np.ceil(-np.log10(step))) + 1) if step > 0 else 2
 
 
 def draw_curves(history) -> np.ndarray:

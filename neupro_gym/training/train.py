@@ -284,6 +284,16 @@ def train_model(
     dataset = datasets[0]
     torch.manual_seed(config.seed)
     model = build_model(dataset, config)
+    if config.init is not None:  # the architecture is the saved model's: record it so
+        heads = model.metadata["heads"]
+        config = replace(
+            config,
+            hidden=int(heads["hidden"]),
+            layers=int(heads["layers"]),
+            relational=bool(heads.get("relational", True)),
+            rgb=bool(heads.get("rgb", False)),
+            softor=model.reasoner.softor,
+        )
     chosen, tables = [], []
     for k, each in enumerate(datasets):
         part = select(each.records if records is None or k else records, config)
