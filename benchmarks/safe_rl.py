@@ -174,7 +174,10 @@ def finished(folder: Path, config: dict[str, Any], args: dict[str, Any]) -> dict
 
 
 def _read(config: dict[str, Any]) -> dict[str, Any]:
-    """The settings a run's algorithm reads: an unconstrained one ignores the multiplier's."""
+    """The settings a run's algorithm reads: an unconstrained one ignores the multiplier's. The
+    perception model is compared by its weights (``finished``), wherever its folder is."""
+    kwargs = {key: value for key, value in config["env_kwargs"].items() if key != "model"}
+    config = {**config, "env_kwargs": kwargs}
     if config["algo"].endswith("lag"):
         return config
     return {key: value for key, value in config.items() if not key.startswith("lambda_")}

@@ -3,6 +3,7 @@ refusing to train over runs that are already there (the training itself is the e
 
 import importlib.util
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -145,3 +146,11 @@ def test_a_neupro_run_is_reused_only_with_the_model_it_trained_with(safe_rl, tmp
     run["model_sha256"] = "0" * 64  # trained with another model
     (tmp_path / "result.json").write_text(json.dumps(run))
     assert safe_rl.finished(tmp_path, config, args) is None
+    # the same weights in another folder: the run is found by them, not by the folder's name
+    from neupro_gym.perception.checkpoint import resolve
+
+    copy = shutil.copytree(resolve("default"), tmp_path / "model")
+    run["model_sha256"] = safe_rl.model_digest(None)
+    (tmp_path / "result.json").write_text(json.dumps(run))
+    moved = {**config, "env_kwargs": {"model": str(copy)}}
+    assert safe_rl.finished(tmp_path, moved, {**args, "model": str(copy)}) == run
