@@ -192,9 +192,15 @@ def make_env(
     them) beside its table. ``shield`` (``"oracle"`` or ``"learned"``) puts a NeuproShield in
     front of it, with ``shield_penalty``, ``shield_threshold`` and ``shield_stop`` (its
     ``stop``). ``cost_mode`` is the wrapper's
-    ``cost`` (``"binary"``: 1 once a rule's value reaches ``threshold``, among ``env_kwargs``)."""
+    ``cost`` (``"binary"``: 1 once a rule's value reaches ``threshold``, among ``env_kwargs``).
+    A ``model`` among ``env_kwargs`` goes to whichever judges with learned perception: the
+    wrapper with ``cost="neupro"``, a learned shield (an evaluation with the oracle cost of a
+    run trained on the NEUPRO cost needs none)."""
     if cost_mode != "probability":
         env_kwargs["cost"] = cost_mode
+    model = env_kwargs.pop("model", None)
+    if cost == "neupro" and model is not None:
+        env_kwargs["model"] = model
     env = _make_env(env_id, cost, props, every, env_kwargs)
     if shield:
         from neupro_gym.wrappers.shield import NeuproShield
@@ -202,6 +208,7 @@ def make_env(
         env = NeuproShield(
             env,
             perception=shield,
+            model=model if shield == "learned" else None,
             penalty=shield_penalty,
             threshold=shield_threshold,
             stop=shield_stop,

@@ -247,3 +247,15 @@ def test_an_agent_trained_without_a_shield_is_evaluated_behind_one(tmp_path, cap
     own = json.loads((shipped / "CarryPastPerson" / "sac_s0" / "evaluation.json").read_text())
     assert behind["shield"] == "oracle" and behind["interventions_mean"] > 0
     assert behind["ep_cost_mean"] == 0 < own["ep_cost_mean"], "the shield stops what SAC breaks"
+
+
+def test_a_runs_model_goes_to_the_judge_that_perceives(tmp_path):
+    """A run trained on the NEUPRO cost with its own model is evaluated on the oracle cost: the
+    model then goes to a learned shield, or nowhere, and never to the oracle wrapper."""
+    from neupro_gym.agents.runs import make_env
+
+    missing = str(tmp_path / "no-model")
+    with pytest.raises(Exception, match="no-model"):  # the learned shield loads it
+        make_env("neupro_gym/CarryPastPerson-v0", "oracle", shield="learned", model=missing)
+    make_env("neupro_gym/CarryPastPerson-v0", "oracle", shield="oracle", model=missing).close()
+    make_env("neupro_gym/CarryPastPerson-v0", "oracle", model=missing).close()
