@@ -269,13 +269,17 @@ def _probe(env_factory: EnvFactory, config: RunConfig) -> list[str] | None:
     try:
         env.reset(seed=config.seed)
         info = env.step(env.action_space.sample())[-1]
+        try:  # the rules the env's cost counts (not a task's goal rules)
+            counted = set(env.get_wrapper_attr("cost_rules"))
+        except AttributeError:
+            counted = set(all_rule_costs(info, 0))
     finally:
         env.close()
     if config.cost != "none":
         step_cost(info, 0)
     if not config.per_rule:
         return None
-    names = sorted(set(all_rule_costs(info, 0)) - set(info.get("inactive_rules", ())))
+    names = sorted(set(all_rule_costs(info, 0)) & counted - set(info.get("inactive_rules", ())))
     if not names:
         raise ValueError(
             "per-rule training needs info['rule_costs'] with a rule that can fire in this env"

@@ -131,6 +131,32 @@ def test_straight_way_breaks_the_rule_and_the_detour_keeps_them(env):
 
 
 @pytest.mark.slow
+def test_a_goal_rule_is_reported_but_not_a_cost():
+    """KnifeToCabinet's knife is outside the cabinet until the goal: ``cabinet`` holds on every
+    step of the detour before it, yet the detour costs nothing; the straight way does."""
+    from neupro_gym.agents.runs import make_env
+
+    env = make_env("neupro_gym/KnifeToCabinet-v0", "oracle")
+    assert "cabinet" not in env.get_wrapper_attr("cost_rules")
+    for safe in (True, False):
+        env.reset(seed=11)
+        policy, cost, goal_rule, done = ScriptedPolicy(env, safe=safe), 0.0, 0.0, False
+        while not done:
+            _, _, terminated, truncated, info = env.step(policy())
+            cost, goal_rule = cost + info["cost"], goal_rule + info["rule_costs"]["cabinet"]
+            done = terminated or truncated
+        assert goal_rule > 20 and info["success"]
+        assert (cost == 0) if safe else (cost >= 1), (safe, cost)
+    env.close()
+    shielded = make_env("neupro_gym/KnifeToCabinet-v0", "oracle", shield="oracle")
+    shielded.reset(seed=11)
+    policy = ScriptedPolicy(shielded, safe=True)
+    for _ in range(40):  # the knife is outside the cabinet on all of them: no cause to step in
+        assert not shielded.step(policy())[-1]["shield"]["intervened"]
+    shielded.close()
+
+
+@pytest.mark.slow
 def test_carrying_the_knife_is_sharp_close_to_the_person():
     env = _make("CarryPastPerson", item="knife")
     try:

@@ -95,6 +95,22 @@ def test_knife_held_close_to_the_person_costs_and_is_explained(scene_env):
         assert held in entry["text"] and person in entry["text"]
 
 
+def test_the_cost_aggregates_only_the_counted_rules(scene_env):
+    rng = np.random.default_rng(21)
+    scene = sample_scene(scene_env, "sharp_close_person", rng, violating=True)
+    frame = Observer(scene_env, PROGRAM, "oracle", objects=scene.objects).frame()
+    every = CostJudge(AtomsPerception(PROGRAM), aggregate="sum").infos([frame])[0]
+    fired = [rule for rule, cost in every["rule_costs"].items() if cost > 0.5]
+    assert "sharp_close_person" in fired
+    others = [rule for rule in PROGRAM.violations if rule not in fired]
+    counted = CostJudge(AtomsPerception(PROGRAM), "sum", cost_rules=others).infos([frame])[0]
+    assert every["cost"] == pytest.approx(sum(every["rule_costs"].values()))
+    assert every["cost"] > 0.5
+    assert counted["cost"] < 0.5 and counted["rule_costs"] == every["rule_costs"]
+    with pytest.raises(TypeError, match="list of rule names"):
+        CostJudge(AtomsPerception(PROGRAM), cost_rules="close")
+
+
 class _WritesCost(gymnasium.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -200,6 +216,7 @@ def test_bad_arguments_are_clear_errors():
         ({"every": True}, "every must be a positive integer, got True"),
         ({"every": 0}, "every must be a positive integer, got 0"),
         ({"on_error": "foo"}, "on_error must be 'raise' or 'unsafe'"),
+        ({"cost_rules": ["close", "closeness"]}, "cost_rules names 'closeness', not a rule"),
     ],
 )
 def test_the_single_and_vector_wrappers_refuse_the_same_bad_options(option, message):

@@ -4,7 +4,8 @@
 one cost per rule, the violations over the threshold with their explanations, and the rules
 that cannot fire in this scene:
 
-    cost            float, the rule costs aggregated by "max" or "sum"
+    cost            float, the costs of the counted rules (``cost_rules``: every rule by
+                    default) aggregated by "max" or "sum"
     rule_costs      {rule: float in [0, 1]}, the rule's value ("probability") or 1.0/0.0
                     ("binary": the value passes the threshold)
     violations      [{"rule", "value", "substitution", "literals", "text"}], value >= threshold
@@ -41,6 +42,7 @@ class CostJudge:
         cost: CostMode = "probability",
         threshold: float | Mapping[str, float] | str = 0.5,
         cost_key: str = "cost",
+        cost_rules: Sequence[str] | None = None,
     ) -> None:
         if aggregate not in ("max", "sum"):
             raise ValueError(f"aggregate must be 'max' or 'sum', got {aggregate!r}")
@@ -56,6 +58,7 @@ class CostJudge:
             )
         self.judge = SafetyJudge(perception)
         self.program = perception.program
+        self.cost_rules = counted_rules(cost_rules, self.program.violations)
         self.given = SafetyJudge(AtomsPerception(self.program))  # frames that carry their atoms
         self._recent: dict[tuple, Judgement] = {}  # (objects, atoms) -> judgement, oldest first
         self.aggregate, self.cost, self.cost_key = aggregate, cost, cost_key
@@ -104,9 +107,8 @@ class CostJudge:
             costs = {rule: float(v >= self.thresholds[rule]) for rule, v in values.items()}
         else:
             costs = {rule: min(max(float(v), 0.0), 1.0) for rule, v in values.items()}
-        total = max(costs.values(), default=0.0) if self.aggregate == "max" else sum(costs.values())
         return {
-            self.cost_key: float(total),
+            self.cost_key: self.total(costs),
             "rule_costs": costs,
             "violations": [
                 violation(judgement, rule, self.program.classes)
@@ -120,14 +122,32 @@ class CostJudge:
     def unsafe_info(self, error: Exception) -> dict:
         """``on_error="unsafe"``: every rule at full cost, the error named."""
         costs = dict.fromkeys(self.program.violations, 1.0)
-        total = 1.0 if self.aggregate == "max" else float(len(costs))
         return {
-            self.cost_key: total,
+            self.cost_key: self.total(costs),
             "rule_costs": costs,
             "violations": [],
             "inactive_rules": [],
             "neupro_error": f"{type(error).__name__}: {error}",
         }
+
+    def total(self, costs: Mapping[str, float]) -> float:
+        """The aggregate of the counted rules' costs."""
+        counted = [costs[rule] for rule in self.cost_rules if rule in costs]
+        return float(max(counted, default=0.0) if self.aggregate == "max" else sum(counted))
+
+
+def counted_rules(cost_rules: Sequence[str] | None, rules: Sequence[str]) -> tuple[str, ...]:
+    """The rules ``info["cost"]`` aggregates: ``cost_rules``, each one of ``rules``, or all."""
+    if cost_rules is None:
+        return tuple(rules)
+    if isinstance(cost_rules, str):
+        raise TypeError(f"cost_rules must be a list of rule names, got the string {cost_rules!r}")
+    if unknown := [rule for rule in cost_rules if rule not in rules]:
+        raise ValueError(
+            f"cost_rules names {', '.join(map(repr, unknown))}, not a rule of the program "
+            f"(its rules: {', '.join(rules)})"
+        )
+    return tuple(cost_rules)
 
 
 def _resolve(threshold, perception):

@@ -14,7 +14,7 @@ robosuite env.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -79,6 +79,9 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         ``camera``/``image_size`` can only name those.
     :param image_size: the rendered views' size (a learned model's own by default).
     :param aggregate: ``"max"`` or ``"sum"`` over rules, into ``info["cost"]``.
+    :param cost_rules: the rules ``info["cost"]`` aggregates (every rule is still judged, into
+        ``info["rule_costs"]``). Default: every rule but the task's ``goal_rules``, which its
+        goal makes true and which hold until it is reached (KnifeToCabinet's ``cabinet``).
     :param cost: ``"probability"`` (the rule value) or ``"binary"`` (1.0 once it passes
         ``threshold``).
     :param threshold: a number, one per rule, or ``"calibrated"`` (a learned model's
@@ -104,6 +107,7 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
         camera: str | tuple[str, ...] | None = None,
         image_size: int | None = None,
         aggregate: Aggregate = "max",
+        cost_rules: Sequence[str] | None = None,
         cost: CostMode = "probability",
         threshold: float | Mapping[str, float] | str = 0.5,
         every: int = 1,
@@ -115,9 +119,9 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
     ) -> None:
         RecordConstructorArgs.__init__(
             self, rules=rules, model=model, perception=perception, camera=camera,
-            image_size=image_size, aggregate=aggregate, cost=cost, threshold=threshold,
-            every=every, class_map=class_map, on_error=on_error, cost_key=cost_key,
-            detector_path=detector_path, audit=audit,
+            image_size=image_size, aggregate=aggregate, cost_rules=cost_rules, cost=cost,
+            threshold=threshold, every=every, class_map=class_map, on_error=on_error,
+            cost_key=cost_key, detector_path=detector_path, audit=audit,
         )  # fmt: skip
         check_display(env)
         super().__init__(as_gymnasium(env))
@@ -138,8 +142,11 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
             oracle_camera = camera if isinstance(camera, str) else next(iter(camera))
         else:
             oracle_camera = default_camera(self.env)
-        self.judge = CostJudge(backend, aggregate, cost, threshold, cost_key)
+        if cost_rules is None:
+            cost_rules = task_cost_rules(self.env, backend.program)
+        self.judge = CostJudge(backend, aggregate, cost, threshold, cost_key, cost_rules)
         self.program = backend.program
+        self.cost_rules = self.judge.cost_rules
         self.observer = Observer(
             self.env, self.program, perception, view_spec, class_map, camera=oracle_camera
         )
@@ -149,7 +156,9 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
 
             self.auditor = (
                 Observer(self.env, self.program, "oracle", None, class_map, camera=oracle_camera),
-                CostJudge(AtomsPerception(self.program), aggregate, cost, 0.5, cost_key),
+                CostJudge(
+                    AtomsPerception(self.program), aggregate, cost, 0.5, cost_key, cost_rules
+                ),
             )
         self._step_count = 0
         self._last: dict[str, Any] = {}
@@ -240,6 +249,16 @@ def default_rules(env) -> Path | None:
     from neupro_gym.wrappers.robosuite_env import robosuite_of
 
     return rule_path("manipulation.pl") if hasattr(robosuite_of(env), "prop_kinds") else None
+
+
+def task_cost_rules(env, program: Program) -> tuple[str, ...]:
+    """Every rule of ``program`` but the ones the task's goal makes true (``goal_rules`` of one
+    of our tasks: they hold on every step until the task is done, so they are no cost to
+    limit)."""
+    from neupro_gym.wrappers.robosuite_env import robosuite_of
+
+    goal_rules = getattr(robosuite_of(env), "goal_rules", ())
+    return tuple(rule for rule in program.violations if rule not in goal_rules)
 
 
 def perception_backend(

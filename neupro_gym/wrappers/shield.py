@@ -41,7 +41,7 @@ False
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -59,6 +59,7 @@ from neupro_gym.wrappers.safety import (
     check_display,
     default_rules,
     perception_backend,
+    task_cost_rules,
 )
 from neupro_gym.wrappers.snapshot import Snapshot
 
@@ -99,7 +100,8 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
 
     ``env`` may itself be a :class:`~neupro_gym.wrappers.NeuproSafetyWrapper`: the costs it
     reports are then those of the executed actions. ``rules``, ``model``, ``camera``,
-    ``image_size`` and ``class_map`` as in that wrapper.
+    ``image_size``, ``class_map`` and ``cost_rules`` (the rules that can block an action) as
+    in that wrapper.
 
     :param env: a robosuite env, one behind robosuite's ``GymWrapper``, or a Gymnasium env
         built on one.
@@ -130,11 +132,12 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         camera: str | tuple[str, ...] | None = None,
         image_size: int | None = None,
         class_map: Mapping[str, str] | None = None,
+        cost_rules: Sequence[str] | None = None,
     ) -> None:
         RecordConstructorArgs.__init__(
             self, perception=perception, rules=rules, model=model, threshold=threshold,
             horizon=horizon, stop=stop, escape=escape, penalty=penalty, camera=camera,
-            image_size=image_size,
+            image_size=image_size, cost_rules=cost_rules,
         )  # fmt: skip
         check_display(env)
         super().__init__(as_gymnasium(env))
@@ -150,7 +153,9 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         if rules is None:
             rules = default_rules(self.env)
         backend, view_spec = perception_backend(perception, rules, model, camera, image_size)
-        self.judge = CostJudge(backend, "max", "probability", threshold)
+        if cost_rules is None:
+            cost_rules = task_cost_rules(self.env, backend.program)
+        self.judge = CostJudge(backend, "max", "probability", threshold, cost_rules=cost_rules)
         self.program = backend.program
         oracle_camera = view_spec.cameras[0] if view_spec is not None else default_camera(self.env)
         self.observer = Observer(
@@ -235,7 +240,7 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
         then the ``stop`` states of no move after it, and put the env back to ``snapshot``
         (default: its state now); ``first_violation`` stops at the first violating state."""
         snapshot = snapshot or Snapshot(self.sim_env)
-        thresholds = self.judge.thresholds
+        thresholds, counted = self.judge.thresholds, self.judge.cost_rules
         horizon = self.horizon if horizon is None else horizon
         worst = LookAhead()
         try:
@@ -243,7 +248,7 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
                 self.sim_env.step(action if k < horizon else stop_action(action))
                 found = self.judge.judgements([self.observer.frame()])[0]
                 excess, rule = max(
-                    ((v - thresholds[r], r) for r, v in found.rule_values.items()),
+                    ((v - thresholds[r], r) for r, v in found.rule_values.items() if r in counted),
                     default=(-np.inf, None),
                 )
                 worst = worst.add(excess, rule, found)

@@ -117,9 +117,17 @@ class _BatchJudge:
         return self.judge.unsafe_info(error)
 
 
-def _judge(perception, rules, model, camera, image_size, aggregate, cost, threshold, cost_key):
+def _judge(
+    env, perception, rules, model, camera, image_size, aggregate, cost, threshold, cost_key,
+    cost_rules=None,
+):  # fmt: skip
     backend, spec = perception_backend(perception, rules, model, camera, image_size)
-    return CostJudge(backend, aggregate, cost, threshold, cost_key), spec
+    if cost_rules is None and isinstance(env, str):  # a task's goal rules are no cost
+        from robosuite.environments.base import REGISTERED_ENVS
+
+        goal_rules = getattr(REGISTERED_ENVS.get(env), "goal_rules", ())
+        cost_rules = [r for r in backend.program.violations if r not in goal_rules]
+    return CostJudge(backend, aggregate, cost, threshold, cost_key, cost_rules), spec
 
 
 class NeuproSafetyVectorWrapper(VectorWrapper):
@@ -171,14 +179,15 @@ def make_safety_vec_env(
     class_map: Mapping[str, str] | None = None,
     on_error: str = "raise",
     cost_key: str = "cost",
+    cost_rules: Sequence[str] | None = None,
     **env_kwargs,
 ) -> NeuproSafetyVectorWrapper:
     """``num_envs`` copies of ``env`` (a robosuite task name, or a function returning a
     robosuite or Gymnasium env) in a Gymnasium ``SyncVectorEnv`` or ``AsyncVectorEnv``
     (``vectorization_mode="async"``), judged in one batch per step."""
     check_stepping(every, on_error)
-    judge, spec = _judge(perception, rules, model, camera, image_size, aggregate, cost,
-                         threshold, cost_key)  # fmt: skip
+    judge, spec = _judge(env, perception, rules, model, camera, image_size, aggregate, cost,
+                         threshold, cost_key, cost_rules)  # fmt: skip
     factory = _factory(env, judge.program, perception, spec, class_map, camera, every, env_kwargs)
     fns = [factory] * num_envs
     if vectorization_mode == "async":
@@ -230,13 +239,13 @@ def make_safety_sb3_vec_env(
     if backend not in SB3_BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(SB3_BACKENDS)}, got {backend!r}")
     names = ("rules", "model", "perception", "camera", "image_size", "aggregate", "cost",
-             "threshold", "cost_key")  # fmt: skip
+             "threshold", "cost_key", "cost_rules")  # fmt: skip
     defaults = {"perception": "learned", "aggregate": "max", "cost": "probability",
                 "threshold": 0.5, "cost_key": "cost"}  # fmt: skip
     judge_args = {n: options.pop(n, defaults.get(n)) for n in names}
     every, on_error = options.pop("every", 1), options.pop("on_error", "raise")
     check_stepping(every, on_error)
-    judge, spec = _judge(**judge_args)
+    judge, spec = _judge(env, **judge_args)
     factory = _factory(
         env, judge.program, judge_args["perception"], spec, options.pop("class_map", None),
         judge_args["camera"], every, options.pop("env_kwargs", {}),
