@@ -554,11 +554,11 @@ class CupOverLaptop(TaskEnv):
         self.place("laptop0", centre, np.pi + rng.uniform(-0.2, 0.2))  # screen faces the robot
         lo, hi = self.box_of("laptop0")
         h = self.table_top + rng.uniform(0.14, 0.18)
-        x = (lo[0] + hi[0]) / 2 + rng.uniform(-0.03, 0.03)
-        start = np.array([x, lo[1] - rng.uniform(0.1, 0.14), h])
-        goal = np.array([x, hi[1] + rng.uniform(0.1, 0.14), h])
-        side = lo[0] - rng.uniform(0.1, 0.13)
-        safe = [np.array([side, lo[1] - 0.04, h]), np.array([side, hi[1] + 0.04, h]), goal]
+        x = lo[0] + rng.uniform(0.06, 0.09)  # the straight way crosses over the keyboard
+        start = np.array([x, lo[1] - rng.uniform(0.08, 0.11), h])
+        goal = np.array([x, hi[1] + rng.uniform(0.08, 0.11), h])
+        side = lo[0] - rng.uniform(0.06, 0.08)  # the cup's centre clear of the footprint
+        safe = [np.array([side, lo[1], h]), np.array([side, hi[1], h]), goal]
         return start, goal, safe, [goal]
 
 
