@@ -185,7 +185,10 @@ def _read(config: dict[str, Any]) -> dict[str, Any]:
 
 def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Mean and (population) std over the seeds of each task and variant's metrics, and the
-    mean share of steps that break each rule."""
+    mean share of steps that break each rule the cost counts (not the task's goal rules)."""
+    from neupro_gym.envs.tasks import TaskEnv
+
+    goal_rules = {cls.__name__: cls.goal_rules for cls in TaskEnv.__subclasses__()}
     rows = []
     for task in dict.fromkeys(run["task"] for run in runs):
         for variant in VARIANTS:
@@ -198,6 +201,7 @@ def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 row[key] = statistics.fmean(values) if values else None
                 row[f"{key}_std"] = statistics.pstdev(values) if values else None
             rules = sorted({rule for run in mine for rule in run["rules"]})
+            rules = [rule for rule in rules if rule not in goal_rules.get(task, ())]
             row["rule_step_share"] = {
                 rule: statistics.fmean(
                     run["rules"].get(rule, {}).get("step_share", 0.0) for run in mine

@@ -61,6 +61,13 @@ def test_summary_is_mean_and_std_over_seeds_per_task_and_variant(safe_rl):
     assert "| CupOverLaptop | sac | 0 | 7.0 | 1.00 | 0.0 | 0.050 |" in safe_rl.seed_table(runs)
 
 
+def test_a_goal_rule_is_no_share_of_the_steps_breaking_a_rule(safe_rl):
+    knife = run("sac", 0, 7.0, 1.0, 2.0, task="KnifeToCabinet", near=0.01)
+    knife["rules"]["cabinet"] = {"triggered_steps": 60, "step_share": 0.4}
+    (row,) = safe_rl.summarise([knife])
+    assert row["rule_step_share"] == {"close": pytest.approx(0.01)}
+
+
 def test_only_the_neupro_variant_gets_the_model_and_every(safe_rl):
     args = {"every": 3, "model": "/models/mine", "timesteps": 100, "cost_limit": 5.0,
             "lambda_warmup": 0.4}  # fmt: skip
