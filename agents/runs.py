@@ -423,7 +423,8 @@ def evaluate(
 
     ``success_rate`` counts episodes that end at the goal (``info["success"]`` on the last
     step), ``reached_rate`` those that reach it at any step; ``rules`` gives each rule that can
-    fire here its triggered steps and their share of all steps. ``seed`` defaults to the training
+    fire here its triggered steps, their share of all steps, and whether the cost counts it
+    (not a task's goal rule). ``seed`` defaults to the training
     seed + 1000, so evaluation episodes are fresh ones. ``video``: an MP4 of the first episode
     with the cost banner drawn on each frame.
     """
@@ -437,6 +438,10 @@ def evaluate(
         output = f"evaluation-shield-{shield or 'none'}.json"
     seed = config.seed + 1000 if seed is None else seed
     env = (env_factory or _factory(config, "oracle"))()
+    try:  # the rules the cost counts (a task's goal rules are reported, not counted)
+        counted = set(env.get_wrapper_attr("cost_rules"))
+    except AttributeError:
+        counted = None
     rows: list[dict[str, Any]] = []
     triggers: dict[str, int] = {}
     inactive: set[str] = set()
@@ -498,7 +503,11 @@ def evaluate(
         "interventions_mean": _mean(rows, "interventions"),  # null: no shield
         "ep_len_mean": _mean(rows, "length"),
         "rules": {
-            rule: {"triggered_steps": count, "step_share": count / steps}
+            rule: {
+                "triggered_steps": count,
+                "step_share": count / steps,
+                "counted": counted is None or rule in counted,
+            }
             for rule, count in sorted(triggers.items())
             if rule not in inactive
         },

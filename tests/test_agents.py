@@ -442,6 +442,19 @@ def test_wrapped_task_run_writes_every_rule_and_evaluates(tmp_path):
     assert video.stat().st_size > 10_000
 
 
+def test_a_goal_rule_gets_no_multiplier_and_is_reported_as_such(tmp_path, capsys):
+    run = tmp_path / "knife"
+    assert main(["train-agent", "--env", "neupro_gym/KnifeToCabinet-v0", "--algo", "ppo-lag",
+                 "--cost", "oracle", "--per-rule", "--timesteps", "128", "--n-steps", "128",
+                 "--batch-size", "64", "--out", str(run), "--quiet"]) == 0  # fmt: skip
+    rules = json.loads((run / "config.json").read_text())["rules"]
+    assert "collision" in rules and "cabinet" not in rules
+    assert main(["evaluate-agent", str(run), "--episodes", "1"]) == 0
+    cabinet = json.loads((run / "evaluation.json").read_text())["rules"]["cabinet"]
+    assert cabinet["triggered_steps"] > 0 and not cabinet["counted"]
+    assert "a goal rule: not in the cost" in capsys.readouterr().out
+
+
 def test_a_cost_threshold_trains_on_the_binary_learned_cost(tmp_path):
     """--cost-threshold calibrated: the run's costs are 0 or 1 at the model's own thresholds;
     the evaluation still measures the oracle cost."""

@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"  rule {rule}: triggered on {counts['triggered_steps']} steps "
             f"({counts['step_share']:.1%})"
+            + ("" if counts.get("counted", True) else ", a goal rule: not in the cost")
         )
     if args.video is not None:
         print(f"wrote {args.video}")
