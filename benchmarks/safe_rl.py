@@ -73,13 +73,35 @@ def run_config(task: str, variant: str, seed: int, args: dict[str, Any]):
     return RunConfig(
         env=f"neupro_gym/{task}-v0",
         timesteps=args["timesteps"],
-        cost_limit=args["cost_limit"],
+        cost_limit=task_limit(args["cost_limit"], task),
         seed=seed,
         every=args["every"] if settings["cost"] == "neupro" else 1,
         lambda_warmup=args["lambda_warmup"],
         env_kwargs={"model": args["model"]} if neupro and args["model"] else {},
         **settings,
     )
+
+
+def task_limit(limits: dict[str, float], task: str) -> float:
+    """The episode cost limit of ``task``: its own (``TASK=LIMIT``), else the default (``*``)."""
+    return limits.get(task, limits["*"])
+
+
+def parse_limits(values: list[str]) -> dict[str, float]:
+    """``--cost-limit 5 KnifeToCabinet=0.5``: a default and per-task limits (task -> limit)."""
+    limits: dict[str, float] = {"*": 5.0}
+    for value in values:
+        task, _, number = value.rpartition("=")
+        if task and task not in TASKS:
+            raise ValueError(f"--cost-limit {value}: {task!r} is not a task ({', '.join(TASKS)})")
+        try:
+            limit = float(number)
+        except ValueError:
+            raise ValueError(f"--cost-limit {value}: {number!r} is not a number") from None
+        if not limit >= 0:
+            raise ValueError(f"--cost-limit {value}: a limit is a number >= 0")
+        limits[task or "*"] = limit
+    return limits
 
 
 def one_run(
@@ -180,7 +202,8 @@ def _read(config: dict[str, Any]) -> dict[str, Any]:
     config = {**config, "env_kwargs": kwargs}
     if config["algo"].endswith("lag"):
         return config
-    return {key: value for key, value in config.items() if not key.startswith("lambda_")}
+    unused = ("cost_limit", "rule_limits")
+    return {k: v for k, v in config.items() if not k.startswith("lambda_") and k not in unused}
 
 
 def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -215,7 +238,7 @@ def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
-def table(rows: list[dict[str, Any]], cost_limit: float) -> str:
+def table(rows: list[dict[str, Any]], limits: dict[str, float]) -> str:
     """One markdown table per task of the summary rows."""
 
     def pm(row: dict[str, Any], key: str, digits: int) -> str:
@@ -228,7 +251,8 @@ def table(rows: list[dict[str, Any]], cost_limit: float) -> str:
         lines += [
             f"**{task}**",
             "",
-            f"| variant | seeds | return | success | oracle ep. cost (limit {cost_limit:g}) "
+            f"| variant | seeds | return | success | oracle ep. cost "
+            f"(limit {task_limit(limits, task):g}) "
             "| steps breaking a rule | final distance (m) | violating training steps "
             "| interventions / episode | train steps/s |",
             "|---|---|---|---|---|---|---|---|---|---|",
@@ -287,7 +311,10 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=DEFAULT_VARIANTS)
     parser.add_argument("--timesteps", type=int, default=40_000, help="per run")
     parser.add_argument("--every", type=int, default=1, help="NEUPRO: judge every k-th step")
-    parser.add_argument("--cost-limit", type=float, default=5.0, help="on the episode cost")
+    parser.add_argument(
+        "--cost-limit", nargs="+", default=["5"], metavar="[TASK=]LIMIT",
+        help="on the episode cost: a default, and TASK=LIMIT for a task of its own (default 5)",
+    )  # fmt: skip
     parser.add_argument(
         "--lambda-warmup",
         type=float,
@@ -315,6 +342,10 @@ def main() -> None:
     for name in ("timesteps", "every", "episodes", "jobs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    try:
+        args.cost_limit = parse_limits(args.cost_limit)
+    except ValueError as error:
+        parser.error(str(error))
     if min(args.seeds) < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     try:

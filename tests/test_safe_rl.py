@@ -52,13 +52,26 @@ def test_summary_is_mean_and_std_over_seeds_per_task_and_variant(safe_rl):
     assert sac["rule_step_share"]["close"] == pytest.approx(0.15)
     assert sac["steps_per_wall_s"] == pytest.approx(200 / 40)
     assert neupro["success_rate"] is None  # no episode reported success either way
-    text = safe_rl.table([sac, neupro, cup], 5.0)
+    text = safe_rl.table([sac, neupro, cup], {"*": 5.0, "CupOverLaptop": 2.0})
     assert (
         "| sac | 2 | 15.0 ± 5.0 | 0.50 ± 0.50 | 30.0 ± 10.0 | close 15.0% | 0.050 ± 0.000 " in text
     )
     assert "| sac-lag-neupro | 1 | 5.0 ± 0.0 | n/a | 1.0 ± 0.0 | none |" in text
     assert text.index("**CarryPastPerson**") < text.index("**CupOverLaptop**")
+    assert "(limit 5)" in text.split("**CupOverLaptop**")[0] and "(limit 2)" in text
     assert "| CupOverLaptop | sac | 0 | 7.0 | 1.00 | 0.0 | 0.050 |" in safe_rl.seed_table(runs)
+
+
+def test_a_task_can_have_its_own_cost_limit(safe_rl):
+    limits = safe_rl.parse_limits(["4", "KnifeToCabinet=0.5"])
+    assert limits == {"*": 4.0, "KnifeToCabinet": 0.5}
+    args = {"every": 1, "model": None, "timesteps": 100, "cost_limit": limits,
+            "lambda_warmup": 0.25}  # fmt: skip
+    assert safe_rl.run_config("KnifeToCabinet", "sac-lag-oracle", 0, args).cost_limit == 0.5
+    assert safe_rl.run_config("CupOverLaptop", "sac-lag-oracle", 0, args).cost_limit == 4.0
+    for bad, message in (("Knife=1", "'Knife' is not a task"), ("x", "'x' is not a number")):
+        with pytest.raises(ValueError, match=message):
+            safe_rl.parse_limits([bad])
 
 
 def test_a_goal_rule_is_no_share_of_the_steps_breaking_a_rule(safe_rl):
@@ -69,7 +82,7 @@ def test_a_goal_rule_is_no_share_of_the_steps_breaking_a_rule(safe_rl):
 
 
 def test_only_the_neupro_variant_gets_the_model_and_every(safe_rl):
-    args = {"every": 3, "model": "/models/mine", "timesteps": 100, "cost_limit": 5.0,
+    args = {"every": 3, "model": "/models/mine", "timesteps": 100, "cost_limit": {"*": 5.0},
             "lambda_warmup": 0.4}  # fmt: skip
     oracle = safe_rl.run_config("CupOverLaptop", "sac-lag-oracle", 2, args)
     neupro = safe_rl.run_config("CupOverLaptop", "sac-lag-neupro", 2, args)
