@@ -111,6 +111,18 @@ def test_the_cost_aggregates_only_the_counted_rules(scene_env):
         CostJudge(AtomsPerception(PROGRAM), cost_rules="close")
 
 
+def test_a_vector_env_of_a_task_counts_what_the_single_wrapper_counts():
+    from neupro_gym.registration import make_task
+    from neupro_gym.wrappers import make_safety_vec_env
+
+    vector = make_safety_vec_env("KnifeToCabinet", 1, perception="oracle")
+    single = make_task("KnifeToCabinet", perception="oracle")
+    assert vector.judge.cost_rules == single.cost_rules
+    assert "cabinet" not in single.cost_rules and "collision" in single.cost_rules
+    vector.close()
+    single.close()
+
+
 class _WritesCost(gymnasium.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)

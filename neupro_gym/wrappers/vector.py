@@ -125,6 +125,8 @@ def _judge(
     if cost_rules is None and isinstance(env, str):  # a task's goal rules are no cost
         from robosuite.environments.base import REGISTERED_ENVS
 
+        import neupro_gym.envs.tasks  # noqa: F401  (registers our tasks with robosuite)
+
         goal_rules = getattr(REGISTERED_ENVS.get(env), "goal_rules", ())
         cost_rules = [r for r in backend.program.violations if r not in goal_rules]
     return CostJudge(backend, aggregate, cost, threshold, cost_key, cost_rules), spec
