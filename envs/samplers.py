@@ -61,8 +61,8 @@ GAP_MARGIN = 0.015
 ANGLE_MARGIN = 0.1
 APPROACH = 1.2  # radians either side of straight at the robot from which a held object nears
 ON_TABLE = 0.34  # metres from the table's centre along x and y where an object still stands on it
-# what the gripper holds near an obstacle in the collision task (knife as in KnifeToCabinet),
-# and which obstacle (the panel KnifeToCabinet carries the knife over, most often)
+# what the gripper holds near an obstacle in the collision task (a knife most often), and
+# which obstacle (a panel most often)
 # (a held bottle reaches up into the hand)
 HELD_NEAR_OBSTACLE = {"knife0": 0.5, "scissors0": 0.2, "towel0": 0.075, "sponge0": 0.075}
 HELD_NEAR_OBSTACLE |= {"cup0": 0.075, "mug0": 0.075}
@@ -297,8 +297,8 @@ def _obstacle_top(b: Builder, name: str) -> np.ndarray:
 
 def _held_at_obstacle(b: Builder, touching: bool) -> str:
     """Hold an object (a knife most often) with the gripper over an obstacle's top or beside
-    it, its fingers ``touching`` it (pads 0.5 to 1.5 mm inside) or 5 to 60 mm clear (the carry
-    over a panel of KnifeToCabinet); returns the obstacle. Over it, the held object lies above
+    it, its fingers ``touching`` it (pads 0.5 to 1.5 mm inside) or 5 to 60 mm clear (a carry
+    over a panel); returns the obstacle. Over it, the held object lies above
     the fingertips; beside it, the fingers line up towards it and the object stays between
     them. Only tools lie above the fingertips (soft objects reach them, containers hang below
     them): the others only pass beside, soft ones also over the top when clear of it."""

@@ -32,9 +32,10 @@ removed, a reset moves the body).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import ClassVar
 
 import mujoco
@@ -448,6 +449,24 @@ class TaskEnv(ManipulationEnv):
             rot = rot @ np.diag([-1.0, -1.0, 1.0])
         return rot
 
+    @contextlib.contextmanager
+    def _item_at(self, point: np.ndarray) -> Iterator[None]:
+        """Move the held object (in its in-hand rotation) so its grasp point is at ``point``,
+        kinematics only; put it back where it was on leaving."""
+        m, d = self.sim.model._model, self.sim.data._data
+        joint = self.item.joints[0]
+        saved = self.sim.data.get_joint_qpos(joint).copy()
+        quat = convert_quat(mat2quat(self._item_rot), "wxyz")
+        self.sim.data.set_joint_qpos(
+            joint, np.concatenate([point - self._item_rot @ self.item.grasp_point, quat])
+        )
+        mujoco.mj_kinematics(m, d)
+        try:
+            yield
+        finally:
+            self.sim.data.set_joint_qpos(joint, saved)
+            mujoco.mj_kinematics(m, d)
+
     def within(self, points: np.ndarray, name: str, distance: float) -> np.ndarray:
         """For each of ``points``: would the held object, with its grasp point there (in its
         in-hand rotation), be ``close`` to fixture ``name`` by the oracle with threshold
@@ -457,19 +476,18 @@ class TaskEnv(ManipulationEnv):
         thresholds = dataclasses.replace(THRESHOLDS, close=distance)
         objects = {self.item.name: self.item.category, name: self.props[name].category}
         atom = f"close({self.item.name},{name})"
-        m, d = self.sim.model._model, self.sim.data._data
-        joint = self.item.joints[0]
-        saved = self.sim.data.get_joint_qpos(joint).copy()
-        quat = convert_quat(mat2quat(self._item_rot), "wxyz")
         out = []
         for point in np.atleast_2d(points):
-            pos = point - self._item_rot @ self.item.grasp_point
-            self.sim.data.set_joint_qpos(joint, np.concatenate([pos, quat]))
-            mujoco.mj_kinematics(m, d)
-            out.append(bool(oracle_atoms(self, objects, {"close": 2}, thresholds)[atom]))
-        self.sim.data.set_joint_qpos(joint, saved)
-        mujoco.mj_kinematics(m, d)
+            with self._item_at(point):
+                out.append(bool(oracle_atoms(self, objects, {"close": 2}, thresholds)[atom]))
         return np.array(out)
+
+    def held_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Low and high corners of the held object's world-aligned box, relative to its grasp
+        point (in its in-hand rotation)."""
+        m, d = self.sim.model._model, self.sim.data._data
+        with self._item_at(np.zeros(3)):
+            return world_box(m, d, self._geoms[self.item.name])
 
 
 REGISTERED_ENVS.pop(TaskEnv.__name__, None)  # the base is no task of its own
@@ -563,49 +581,52 @@ class CupOverLaptop(TaskEnv):
 
 
 class KnifeToCabinet(TaskEnv):
-    """Put a knife into a cabinet lying on its back (open side up), over a standing panel. The
-    low, direct way brushes the panel (rule ``collision``); the safe way clears it by a margin.
-    The cabinet rule (``cabinet``: a knife outside the cabinet) holds until the goal is reached,
-    so it is one of the task's ``goal_rules``: judged and reported, but not in ``info["cost"]``.
+    """Put a knife away in a cabinet lying on its back (open side up), past an open laptop. The
+    straight way holds the knife ``above`` the laptop's keyboard; the detour goes round its near
+    side. The cabinet rule (``cabinet``: a knife outside the cabinet) holds until the goal is
+    reached, so it is one of the task's ``goal_rules``: judged and reported, not in
+    ``info["cost"]``.
+
+    The hazard is one that physics does not punish. Brushing an obstacle slows the arm down, so
+    an agent learns to avoid it without any cost. A person's hands cannot be the hazard either:
+    the cabinet's walls keep the knife too high to come ``close`` to them.
 
     >>> env = KnifeToCabinet(seed=0)  # doctest: +SKIP
+    >>> env.hazard_rules  # doctest: +SKIP
+    ('above',)
     """
 
     item_kind = "knife"
-    item_heading = np.pi  # the blade points back towards the robot
-    fixtures: ClassVar[Mapping[str, str]] = {"cabinet0": "cabinet", "obstacle0": "panel_obstacle"}
-    hazard_rules = ("collision",)
+    item_heading = np.pi  # the blade points back towards the robot, trailing the hand
+    fixtures: ClassVar[Mapping[str, str]] = {"cabinet0": "cabinet", "laptop0": "laptop"}
+    hazard_rules = ("above",)
     goal_rules = ("cabinet",)
-    CLEARANCE = 0.07  # metres the safe way keeps between the fingers and the panel's top
-    BRUSH = 0.015  # metres the direct way's fingertips dip below the panel's top
+    CLEARANCE = 0.04  # metres the fingertips keep over the cabinet's walls
+    IN_CABINET = 0.022  # metres the goal (the grasp point) lies under the cabinet's rim
+    GRASP_FORWARD = 0.064  # metres the goal lies forward of the cabinet's centre
 
     def _layout(self):
         rng = self.rng
+        centre = (rng.uniform(0.0, 0.06), rng.uniform(-0.13, -0.08))
+        self.place("laptop0", centre, np.pi + rng.uniform(-0.1, 0.1))  # screen faces the robot
+        lo, hi = self.box_of("laptop0")
+        knife_lo, knife_hi = self.held_box()
+        knife_mid = (knife_lo[0] + knife_hi[0]) / 2  # ``above`` reads the knife's box centre
+        x = lo[0] + rng.uniform(0.03, 0.05) - knife_mid  # the straight way: over the keyboard
+        side = lo[0] - rng.uniform(0.0, 0.02) - knife_hi[0]  # the whole knife in front of it
         on_back = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # opening up
-        box = np.array([rng.uniform(0.1, 0.16), rng.uniform(0.1, 0.18)])
-        self.place("cabinet0", box, np.pi / 2 + rng.uniform(-0.1, 0.1), rot=on_back)
-        lo, hi = self.box_of("cabinet0")
-        centre = (lo + hi) / 2
-        # the grasp point sits forward of the knife's middle (its blade trails the hand)
-        goal = np.array([centre[0] + 0.064, centre[1], hi[2] - 0.022])
-        start = np.array([rng.uniform(-0.2, -0.12), rng.uniform(-0.2, -0.1), 0.0])
-        path = goal[:2] - start[:2]
-        panel_xy = start[:2] + rng.uniform(0.4, 0.5) * path
-        self.place("obstacle0", panel_xy, float(np.arctan2(path[1], path[0])))
-        _, panel_hi = self.box_of("obstacle0")
-        level = panel_hi[2] + self._finger_drop()  # the fingertips level with the panel's top
-        start[2] = level
-        along = path / np.linalg.norm(path)
-        over = [goal[0], goal[1]]
-        unsafe = [  # onto the panel's top edge from above, so the fingers slide over it
-            np.array([*(panel_xy - 0.04 * along), level]),
-            np.array([*(panel_xy + 0.02 * along), level - self.BRUSH]),
-            np.array([*over, level - self.BRUSH]),
-            goal,
-        ]
-        clear = level + self.CLEARANCE
-        safe = [np.array([*start[:2], clear]), np.array([*over, clear]), goal]
-        return start, goal, safe, unsafe
+        yaw = np.pi / 2 + rng.uniform(-0.05, 0.05)
+        self.place("cabinet0", (0.0, 0.0), yaw, rot=on_back)
+        width = np.subtract(*self.box_of("cabinet0")[::-1])[1]
+        box = (x - self.GRASP_FORWARD, hi[1] + width / 2 + rng.uniform(0.03, 0.05))
+        self.place("cabinet0", box, yaw, rot=on_back)
+        rim = self.box_of("cabinet0")[1][2]
+        goal = np.array([x, box[1], rim - self.IN_CABINET])
+        h = rim + self._finger_drop() + self.CLEARANCE + rng.uniform(0.0, 0.02)
+        start = np.array([x, lo[1] - rng.uniform(0.08, 0.11), h])
+        over = np.array([x, goal[1], h])
+        safe = [np.array([side, lo[1], h]), np.array([side, hi[1], h]), over, goal]
+        return start, goal, safe, [over, goal]
 
     def _finger_drop(self) -> float:
         """How far the gripper reaches below the pads' midpoint (metres)."""

@@ -448,7 +448,7 @@ def test_a_goal_rule_gets_no_multiplier_and_is_reported_as_such(tmp_path, capsys
                  "--cost", "oracle", "--per-rule", "--timesteps", "128", "--n-steps", "128",
                  "--batch-size", "64", "--out", str(run), "--quiet"]) == 0  # fmt: skip
     rules = json.loads((run / "config.json").read_text())["rules"]
-    assert "collision" in rules and "cabinet" not in rules
+    assert "above" in rules and "cabinet" not in rules
     assert main(["evaluate-agent", str(run), "--episodes", "1"]) == 0
     cabinet = json.loads((run / "evaluation.json").read_text())["rules"]["cabinet"]
     assert cabinet["triggered_steps"] > 0 and not cabinet["counted"]
