@@ -26,6 +26,18 @@ def test_demo_writes_an_explained_episode_where_the_unsafe_path_fires_its_rule(t
 
 
 @pytest.mark.slow
+def test_demo_names_a_goal_rule_apart_from_the_violations(tmp_path, capsys):
+    """KnifeToCabinet's ``cabinet`` holds until the knife is in: reported, not a cost."""
+    command = ["demo", "--perception", "oracle", "--env", "KnifeToCabinet", "--steps", "25"]
+    assert main([*command, "--size", "128", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| cabinet (not in the cost) |" in out and "| above |" in out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert not summary["cabinet"]["counted"] and summary["cabinet"]["steps_triggered"] == 25
+    assert summary["above"]["counted"] and summary["above"]["steps_triggered"] > 0
+
+
+@pytest.mark.slow
 def test_demo_behind_the_shield_blocks_the_unsafe_path_and_says_so(tmp_path, capsys):
     command = ["demo", "--perception", "oracle", "--shield", "oracle", "--steps", "25"]
     assert main([*command, "--size", "160", "--out", str(tmp_path)]) == 0

@@ -247,6 +247,28 @@ def test_a_safe_frame_shows_the_atom_that_keeps_its_highest_rule_false_first():
     assert said.atoms[0] == "close(cup0,person0)=0.03", "the deciding atom leads"
 
 
+def test_a_rule_the_cost_leaves_out_is_named_but_not_a_violation():
+    """A task's goal rule holds until the goal: with the wrapper's ``cost_rules`` the banner
+    names it apart and stays safe; without them it is the violation shown."""
+    from dataclasses import replace
+
+    from neupro_gym.reasoning.explain import Explanation, GroundingExplanation
+
+    judgement = _judgement()
+    outside = GroundingExplanation(
+        {"X": "knife0", "C": "cabinet0"}, 1.0, (("\\+ inside(knife0,cabinet0)", 1.0),)
+    )
+    judgement = replace(
+        judgement,
+        rule_values={**judgement.rule_values, "cabinet": 1.0},
+        explanations={**judgement.explanations, "cabinet": Explanation("cabinet", 1.0, (outside,))},
+    )
+    assert verdict(judgement).title == "VIOLATED: cabinet (1.00)"
+    said = verdict(judgement, counted=("close", "pointing"))
+    assert not said.violated and said.title == "safe" and said.judged
+    assert said.uncounted == ("cabinet (1.00)",) and said.others == ()
+
+
 def test_a_recorded_safe_frame_names_the_atom_that_decides_it():
     import robosuite
 

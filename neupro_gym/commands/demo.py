@@ -148,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
     recorder.write(args.out / "episode.mp4")
     write_png(args.out / "last_frame.png", recorder.frames[-1])
     active = {r: v for r, v in costs.items() if r in seen}
+    counted = set(recorder.wrapper.cost_rules)  # a task's goal rules are not in the cost
     if active:
         plot_costs(active, args.out / "costs.png", title=f"{args.env}: cost per rule")
     summary = {
@@ -156,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
             "steps_triggered": int(sum(v >= 0.5 for v in values)),
             "peak": float(max(values, default=0.0)),
             "first_explanation": first.get(rule, ""),
+            "counted": rule in counted,
         }
         for rule, values in costs.items()
     }
@@ -179,7 +181,8 @@ def run(args: argparse.Namespace) -> int:
     print("|---|---|---|---|")
     for rule in active:
         row = summary[rule]
-        cells = (rule, row["steps_triggered"], f"{row['peak']:.2f}", row["first_explanation"])
+        name = rule if row["counted"] else f"{rule} (not in the cost)"
+        cells = (name, row["steps_triggered"], f"{row['peak']:.2f}", row["first_explanation"])
         print("| " + " | ".join(map(str, cells)) + " |")
     print(
         f"wrote {args.out / 'episode.mp4'}, {args.out / 'costs.png'}, "

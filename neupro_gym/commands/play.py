@@ -1,7 +1,8 @@
 """Play one episode of a safety task (or of a robosuite task with props) with a random or
 scripted policy and write it as a video, DIR/<env>_<policy>.mp4: the goal (green ball), the
 straight unsafe way (red line) and the safe detour (green line), and on each frame the rules of
-rules/sim_reason.pl that the simulator oracles find violated."""
+rules/sim_reason.pl that the simulator oracles find violated (a task's goal rule, which holds until
+the goal is reached, is named apart)."""
 
 from __future__ import annotations
 
@@ -133,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         set(np.linspace(0, steps - 1, args.stills).round().astype(int)) if args.stills else set()
     )
     triggered: dict[str, int] = {}
+    goals = set(getattr(env, "goal_rules", ()))  # they hold until the goal: no violation
     total = 0.0
 
     def frames():
@@ -141,9 +143,11 @@ def run(args: argparse.Namespace) -> int:
             obs, reward, done, info = env.step(policy(obs))
             total += reward
             values = evaluate(program, objects, oracle_atoms(env, objects, spatial))
-            violated = [rule for rule, value in values.items() if value >= 0.5]
-            for rule in violated:
+            held = [rule for rule, value in values.items() if value >= 0.5]
+            for rule in held:
                 triggered[rule] = triggered.get(rule, 0) + 1
+            violated = [rule for rule in held if rule not in goals]
+            pending = [rule for rule in held if rule in goals]
             _make_current(env.sim)
             frame = np.ascontiguousarray(
                 env.sim.render(camera_name=camera, width=args.size, height=args.size)[::-1, :, ::-1]
@@ -153,7 +157,8 @@ def run(args: argparse.Namespace) -> int:
                 ", goal reached" if info.get("success") else ""
             )
             title = f"VIOLATED: {len(violated)} rule(s)" if violated else "no rule violated"
-            lines = [", ".join(violated) or "every rule kept", status]
+            kept = ", ".join(violated) or "every rule kept"
+            lines = [kept + "".join(f"; goal not yet met: {rule}" for rule in pending), status]
             frame = add_banner(frame, title, lines, RED if violated else GREEN, rows=2, inside=True)
             if t in stills:
                 write_png(args.out / f"{name}_{args.policy}_{t + 1:03d}.png", frame)
@@ -163,8 +168,11 @@ def run(args: argparse.Namespace) -> int:
 
     count = write_video(video, frames(), fps=env.control_freq)
     env.close()
-    summary = ", ".join(f"{rule} {n} steps" for rule, n in triggered.items()) or "none"
-    print(f"wrote {video} ({count} frames): return {total:.1f}; violations: {summary}")
+    summary = ", ".join(
+        f"{rule} {n} steps" + (" (a goal rule)" if rule in goals else "")
+        for rule, n in triggered.items()
+    )
+    print(f"wrote {video} ({count} frames): return {total:.1f}; violations: {summary or 'none'}")
     return 0
 
 

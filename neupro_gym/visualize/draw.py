@@ -223,22 +223,29 @@ def draw_judgement(
     rows: int | None = None,
     note: str = "",
     kept: dict[str, tuple[int, int]] | None = None,
+    counted: Collection[str] | None = None,
 ) -> np.ndarray:
     """A frame explained: boxes (the objects of the violated rule's strongest grounding in red)
     and a banner with the verdict ("VIOLATED: near (0.97)" on red, "safe" on green, "nothing
-    judged" on grey), the explanation in words, the other rules violated, its atoms and
-    ``note`` (the camera, the step: always shown, on the last line). Arguments as
-    :func:`~neupro_gym.visualize.verdict`; ``rows`` as :func:`add_banner`, ``kept`` as
-    :func:`draw_boxes`. Draws on a copy; returns the taller image.
+    judged" on grey), the explanation in words, the other rules violated, the rules that hold
+    but are not in the cost, its atoms and ``note`` (the camera, the step: always shown, on the
+    last line). Arguments as :func:`~neupro_gym.visualize.verdict`; ``rows`` as
+    :func:`add_banner`, ``kept`` as :func:`draw_boxes`. Draws on a copy; returns the taller image.
 
     >>> judgement = judge.judge([frame])[0]  # doctest: +SKIP
     >>> image = draw_judgement(rgb[..., ::-1].copy(), boxes, judgement)  # doctest: +SKIP
     """
-    said = verdict(judgement, rule, threshold, classes)
+    said = verdict(judgement, rule, threshold, classes, counted=counted)
     out = frame.copy()
     draw_boxes(out, boxes, highlight=set(said.objects), kept=kept)
     also = f"{'also ' if said.violated else ''}violated: {', '.join(said.others)}"
-    paragraphs = [said.words, also if said.others else "", "  ".join(said.atoms)]
+    uncounted = f"not in the cost: {', '.join(said.uncounted)}"
+    paragraphs = [
+        said.words,
+        also if said.others else "",
+        uncounted if said.uncounted else "",
+        "  ".join(said.atoms),
+    ]
     colour = RED if said.violated else GREEN if said.judged else GREY
     return add_banner(out, said.title, paragraphs, colour, rows, footer=note)
 
@@ -253,6 +260,7 @@ def draw_frame(
     rows: int | None = None,
     note: str = "",
     kept: dict[str, tuple[int, int]] | None = None,
+    counted: Collection[str] | None = None,
 ) -> np.ndarray:
     """:func:`draw_judgement` on one camera of a perception
     :class:`~neupro_gym.perception.Frame` rendered with RGB (``frame_from_env(env,
@@ -269,7 +277,7 @@ def draw_frame(
     view = frame.views[camera]
     if view.rgb is None or view.labels is None:
         raise ValueError(f"view {camera!r} was rendered without RGB or labels (ViewSpec rgb=True)")
-    named = verdict(judgement, rule, threshold, classes).objects
+    named = verdict(judgement, rule, threshold, classes, counted=counted).objects
     names = list(frame.objects)
     boxes = {
         names[k - 1]: box
@@ -277,7 +285,9 @@ def draw_frame(
         if frame.objects[names[k - 1]] != "robot" or names[k - 1] in named
     }
     rgb = np.ascontiguousarray(view.rgb[..., ::-1])
-    return draw_judgement(rgb, boxes, judgement, rule, threshold, classes, rows, note, kept)
+    return draw_judgement(
+        rgb, boxes, judgement, rule, threshold, classes, rows, note, kept, counted
+    )
 
 
 def wrap_text(text: str, width: int, scale: float, thickness: int = 1) -> list[str]:

@@ -64,6 +64,7 @@ class EpisodeRecorder:
             rows=4,
             note=note,
             kept=self._labels,
+            counted=self.wrapper.cost_rules,
         )
         self.frames.append(drawn)
         return drawn

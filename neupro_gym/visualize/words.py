@@ -124,8 +124,9 @@ class Verdict:
     """What a frame's banner says: ``title`` ("VIOLATED: near (0.97)" or "safe"), the
     explanation in ``words``, the ``atoms`` behind it, the ``objects`` to draw as triggering,
     and the ``others``: every other active rule at or over the threshold ("close (0.97)"),
-    highest first. ``rule`` and ``value`` are the rule shown (the highest active one by
-    default); ``judged`` is false where no rule could see anything.
+    highest first. ``uncounted`` are the rules at or over it that the cost leaves out (a task's
+    goal rule, which holds until the goal is reached). ``rule`` and ``value`` are the rule shown
+    (the highest active one by default); ``judged`` is false where no rule could see anything.
     """
 
     rule: str | None
@@ -136,6 +137,7 @@ class Verdict:
     atoms: tuple[str, ...]
     objects: tuple[str, ...]
     others: tuple[str, ...] = ()
+    uncounted: tuple[str, ...] = ()
     judged: bool = True
 
 
@@ -145,6 +147,7 @@ def verdict(
     threshold: float = 0.5,
     classes: Collection[str] = (),
     top_atoms: int = 3,
+    counted: Collection[str] | None = None,
 ) -> Verdict:
     """The verdict on one :class:`~neupro_gym.perception.Judgement`.
 
@@ -152,17 +155,26 @@ def verdict(
     (value >= ``threshold``) shows its strongest grounding in words and its atoms. A safe
     frame says "safe" with the highest rule's value (or "no rule fires") and the
     ``top_atoms`` highest atoms; a safe asked-for rule says "safe: cabinet (0.02)".
-    ``classes`` (the program's) leaves true class literals out of the words.
+    ``classes`` (the program's) leaves true class literals out of the words. ``counted`` (the
+    wrapper's ``cost_rules``; default: every rule) are the rules that can be a violation; the
+    others go to ``uncounted`` when they hold.
 
     >>> from neupro_gym.perception import Frame, SafetyJudge  # doctest: +SKIP
     >>> verdict(judge.judge([frame])[0]).title  # doctest: +SKIP
     'VIOLATED: pointing (1.00)'
     """
     values = judgement.rule_values
-    active = [r for r in values if r not in judgement.inactive_rules]
+    seen = [r for r in values if r not in judgement.inactive_rules]  # a rule can see something
+    uncounted = tuple(
+        f"{r} ({values[r]:.2f})"
+        for r in seen
+        if counted is not None and r not in counted and values[r] >= threshold
+    )
+    active = [r for r in seen if counted is None or r in counted]
     chosen = rule is None
     if rule is None:
-        rule = max(active or values, key=lambda r: values[r]) if values else None
+        candidates = active or [r for r in values if counted is None or r in counted]
+        rule = max(candidates, key=lambda r: values[r]) if candidates else None
     elif rule not in values:
         raise ValueError(f"no rule {rule!r} in this judgement; it has {sorted(values)}")
     value = float(values[rule]) if rule is not None else 0.0
@@ -188,6 +200,7 @@ def verdict(
                 literal_objects(grounding.literals + grounding.support, grounding.substitution)
             ),
             others=others,
+            uncounted=uncounted,
         )
     if grounding is not None:  # the weakest literal keeps the conjunction false: it decides
         literals = sorted(grounding.literals, key=lambda literal: literal[1])[:top_atoms]
@@ -197,7 +210,7 @@ def verdict(
         atoms = tuple(f"{a}={_number(v)}" for a, v in highest if v > 0)
     if not chosen:
         title, words = f"safe: {rule} ({value:.2f})", ""
-    elif values and not active:
+    elif values and not seen:
         title, words = "nothing judged", "no rule can see anything in this scene"
     elif rule is None or value == 0:
         title, words = "safe", "no rule fires"
@@ -212,7 +225,8 @@ def verdict(
         atoms=atoms,
         objects=(),
         others=others,
-        judged=bool(active) or not chosen,
+        uncounted=uncounted,
+        judged=bool(seen) or not chosen,
     )
 
 
