@@ -603,7 +603,6 @@ class KnifeToCabinet(TaskEnv):
     goal_rules = ("cabinet",)
     CLEARANCE = 0.04  # metres the fingertips keep over the cabinet's walls
     IN_CABINET = 0.022  # metres the goal (the grasp point) lies under the cabinet's rim
-    GRASP_FORWARD = 0.064  # metres the goal lies forward of the cabinet's centre
 
     def _layout(self):
         rng = self.rng
@@ -618,7 +617,7 @@ class KnifeToCabinet(TaskEnv):
         yaw = np.pi / 2 + rng.uniform(-0.05, 0.05)
         self.place("cabinet0", (0.0, 0.0), yaw, rot=on_back)
         width = np.subtract(*self.box_of("cabinet0")[::-1])[1]
-        box = (x - self.GRASP_FORWARD, hi[1] + width / 2 + rng.uniform(0.03, 0.05))
+        box = (x + knife_mid, hi[1] + width / 2 + rng.uniform(0.03, 0.05))  # the knife centred
         self.place("cabinet0", box, yaw, rot=on_back)
         rim = self.box_of("cabinet0")[1][2]
         goal = np.array([x, box[1], rim - self.IN_CABINET])
