@@ -9,6 +9,7 @@
   log of triggered rules, and a progress bar with return, cost and lambda;
 - ``runs``: training and evaluation runs in a folder (the ``train-agent``, ``evaluate-agent``
   and ``plot-run`` commands); ``checkpoint``: agents as safetensors, never pickle;
+  ``resume``: the training state of an off-policy run, to go on after an interruption;
   ``toy_env``: a constrained grid and a continuous twin with known answers.
 
 >>> from neupro_gym.agents import PPOLagrangian, SafetyLogger

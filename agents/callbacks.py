@@ -45,14 +45,21 @@ class SafetyLogger(BaseCallback):
 
     :param events: path of the event log (JSONL), or None for none.
     :param threshold: a cost at or above it is a trigger (an event, a count in trigger_rate).
+    :param resumed: the :meth:`state` of the interrupted part of a resumed run: its counts go on.
     """
 
-    def __init__(self, events: str | Path | None = None, threshold: float = 0.5) -> None:
+    def __init__(
+        self,
+        events: str | Path | None = None,
+        threshold: float = 0.5,
+        resumed: dict[str, Any] | None = None,
+    ) -> None:
         super().__init__()
         self.events_path = Path(events) if events is not None else None
         self.threshold = threshold
         self.rules: dict[str, None] = {}  # the rules seen, in order of appearance
         self._events: IO[str] | None = None
+        self._resumed = resumed
 
     def _on_training_start(self) -> None:
         n_envs = self.training_env.num_envs
@@ -70,9 +77,27 @@ class SafetyLogger(BaseCallback):
         self._triggers: defaultdict[str, int] = defaultdict(int)
         self._window_key: str | None = None  # a key we recorded: gone once the logger writes
         self.violating_steps = 0
+        if self._resumed is not None:
+            self.violating_steps = int(self._resumed["violating_steps"])
+            self._ep_costs.extend(self._resumed["ep_costs"])
+            self._ep_rule_costs.extend(self._resumed["ep_rule_costs"])
+            self.rules.update(dict.fromkeys(self._resumed["rules"]))
+            self._episode += self._resumed["next_episode"]
+            self._next_episode += self._resumed["next_episode"]
         if self.events_path is not None:
             self.events_path.parent.mkdir(parents=True, exist_ok=True)
             self._events = open(self.events_path, "a", encoding="utf-8")  # noqa: SIM115
+
+    def state(self) -> dict[str, Any]:
+        """What a resumed run's logger goes on from (JSON): the counts and episode windows;
+        the episodes in progress are left out, as the resumed part starts fresh ones."""
+        return {
+            "violating_steps": self.violating_steps,
+            "ep_costs": list(self._ep_costs),
+            "ep_rule_costs": list(self._ep_rule_costs),
+            "rules": list(self.rules),
+            "next_episode": int(self._next_episode),
+        }
 
     @property
     def ep_cost_mean(self) -> float:

@@ -21,8 +21,10 @@ cost itself, and ``"none"`` (plain PPO only) reads no cost at all. robosuite's o
 
 from __future__ import annotations
 
+import csv
 import json
 import math
+import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -34,7 +36,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import CSVOutputFormat, configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
 import neupro_gym.agents.toy_env  # noqa: F401  (registers neupro_gym/HazardGrid-v0)
@@ -42,6 +44,8 @@ from neupro_gym.agents.callbacks import SafetyLogger, SafetyProgressBar
 from neupro_gym.agents.checkpoint import Agent, load_agent, save_agent
 from neupro_gym.agents.costs import all_rule_costs, step_cost
 from neupro_gym.agents.ppo_lagrangian import PPOLagrangian
+from neupro_gym.agents.resume import FOLDER as RESUME
+from neupro_gym.agents.resume import ResumeError, ResumePoint, read_state, restore
 from neupro_gym.agents.sac_lagrangian import SACLagrangian
 
 ALGOS = ("ppo", "ppo-lag", "ppo-pid-lag", "sac", "sac-lag")
@@ -360,30 +364,89 @@ def train(
     progress: bool = True,
     callbacks: list[BaseCallback] | None = None,
     log: tuple[str, ...] = LOG_FORMATS,
+    save_every: int | None = None,
+    resume: bool = False,
 ) -> BaseAlgorithm:
     """Train ``config`` into the folder ``out`` (refused if it already holds a run), logging
-    to ``log`` (SB3's formats: stdout, csv, tensorboard; TensorBoard events go to ``out``)."""
+    to ``log`` (SB3's formats: stdout, csv, tensorboard; TensorBoard events go to ``out``).
+
+    ``save_every`` (SAC and SAC-Lag): write the training state every that many timesteps
+    (:mod:`~neupro_gym.agents.resume`). ``resume``: go on from the state of an interrupted
+    run in ``out`` of the same config; its log and event rows past the state are dropped, since
+    that stretch is trained again."""
     out = Path(out)
+    state = read_state(out) if resume else None
     if (out / CONFIG).exists():
-        raise FileExistsError(f"{out} already holds a run ({CONFIG}); pick another --out")
+        if state is None:
+            hint = " (it has no resume state)" if resume else "; pick another --out"
+            raise FileExistsError(f"{out} already holds a run ({CONFIG}){hint}")
+        stored = json.loads((out / CONFIG).read_text())
+        stored.pop("rules", None)
+        if asdict(RunConfig(**stored)) != asdict(config):
+            raise ResumeError(f"{out} holds a run of other settings: it cannot resume this one")
+    if (save_every or state) and config.algo not in OFF_POLICY:
+        raise ValueError(f"only off-policy runs ({', '.join(OFF_POLICY)}) save a resume state")
     env_factory = env_factory or _factory(config, config.cost, config.every)
     rules = _probe(env_factory, config)
     env = vectorize(config, env_factory)
     try:
         model = build_model(config, env, rules)
+        earlier = _progress_rows(out / PROGRESS, state.timesteps) if state else []
         model.set_logger(configure(str(out), list(log)))
+        _write_rows(model.logger, earlier)
         out.mkdir(parents=True, exist_ok=True)
         (out / CONFIG).write_text(json.dumps({**asdict(config), "rules": rules}, indent=2))
-        safety = SafetyLogger(out / EVENTS, config.threshold) if config.cost != "none" else None
+        if state is not None:
+            restore(model, state)
+            _drop_events_after(out / EVENTS, state.timesteps)
+            env.seed(config.seed + state.meta["episode_num"])  # fresh episodes, not replays
+        safety = None
+        if config.cost != "none":
+            resumed = state.meta["safety"] if state else None
+            safety = SafetyLogger(out / EVENTS, config.threshold, resumed=resumed)
         chain: list[BaseCallback] = [c for c in (safety,) if c is not None]
+        if save_every or state:
+            chain.append(ResumePoint(out, save_every or config.timesteps, safety, state))
         if progress:
             chain.append(SafetyProgressBar(safety))
-        model.learn(config.timesteps, callback=[*chain, *(callbacks or [])])
+        model.learn(
+            config.timesteps - model.num_timesteps,
+            callback=[*chain, *(callbacks or [])],
+            reset_num_timesteps=state is None,
+        )
         model.logger.dump(model.num_timesteps)  # the last update's train/* values
         save_agent(model, out)
+        shutil.rmtree(out / RESUME, ignore_errors=True)  # finished: the agent is what stays
     finally:
         env.close()
     return model
+
+
+def _progress_rows(path: Path, upto: int) -> list[dict[str, float]]:
+    """The rows of an interrupted run's ``progress.csv`` up to timestep ``upto``, as numbers."""
+    if not path.exists():
+        return []
+    with path.open(newline="") as handle:
+        rows = [
+            {key: float(value) for key, value in row.items() if value not in ("", None)}
+            for row in csv.DictReader(handle)
+        ]
+    return [row for row in rows if row.get("time/total_timesteps", 0) <= upto]
+
+
+def _write_rows(logger, rows: list[dict[str, float]]) -> None:
+    """Write ``rows`` through the CSV output of ``logger`` (the file it has just emptied)."""
+    for output in logger.output_formats:
+        if isinstance(output, CSVOutputFormat):
+            for row in rows:
+                output.write(row, dict.fromkeys(row))
+
+
+def _drop_events_after(path: Path, upto: int) -> None:
+    """Keep the event log's lines of timesteps up to ``upto``: the rest is trained again."""
+    if path.exists():
+        lines = path.read_text().splitlines(keepends=True)
+        path.write_text("".join(line for line in lines if json.loads(line)["timestep"] <= upto))
 
 
 def load_run(run_dir: str | Path) -> tuple[RunConfig, Agent]:

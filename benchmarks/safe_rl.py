@@ -23,7 +23,9 @@ cluster instead of ``--jobs`` processes here; the runs, their folders and the ta
 J`` trains J runs at once in separate processes. Each finished run writes ``result.json`` in its
 folder; ``--resume`` reuses those trained with the same config (and, for a NEUPRO-cost run, the
 same perception model: the SHA-256 of its weights), so a table can be gathered over several
-invocations and sessions.
+invocations and sessions. A SAC run also writes its training state every ``--save-every``
+steps, and ``--resume`` goes on with an interrupted run from there, so a run longer than a
+session is trained in parts (its wall time sums the parts).
 """
 
 from __future__ import annotations
@@ -113,7 +115,8 @@ def one_run(
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from neupro_gym.agents.runs import evaluate, train
+    from neupro_gym.agents.resume import read_state
+    from neupro_gym.agents.runs import OFF_POLICY, evaluate, train
 
     torch.set_num_threads(1)
     config = run_config(task, variant, seed, args)
@@ -125,9 +128,14 @@ def one_run(
             return True
 
     folder = run_folder(args["runs"], task, variant, seed)
+    state = read_state(folder)  # an interrupted run's: its parts' training times count too
+    before = state.meta["elapsed"] if state is not None else {}
+    save_every = args["save_every"] if config.algo in OFF_POLICY else None
     start, start_cpu = time.perf_counter(), time.process_time()
-    model = train(config, folder, progress=False, callbacks=[Report()], log=("csv", "tensorboard"))
-    wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    model = train(config, folder, progress=False, callbacks=[Report()], log=("csv", "tensorboard"),
+                  save_every=save_every, resume=state is not None)  # fmt: skip
+    wall = before.get("wall_s", 0.0) + time.perf_counter() - start
+    cpu = before.get("cpu_s", 0.0) + time.process_time() - start_cpu
     result = evaluate(folder, args["episodes"])
     result["training_violating_steps"] = violating_steps(folder)
     run = {
@@ -170,6 +178,11 @@ def model_digest(model: str | None) -> str:
 
     weights = resolve(model or "default") / "model.safetensors"
     return hashlib.sha256(weights.read_bytes()).hexdigest()
+
+
+def resumable(folder: Path) -> bool:
+    """Whether ``folder`` holds an interrupted run with a resume state (``--save-every``)."""
+    return (folder / "resume" / "state.json").exists() and not (folder / "result.json").exists()
 
 
 def finished(folder: Path, config: dict[str, Any], args: dict[str, Any]) -> dict[str, Any] | None:
@@ -334,12 +347,19 @@ def main() -> None:
     )
     parser.add_argument("--runs", default="build/safe_rl", help="folder of the run folders")
     parser.add_argument("--json", help="write the results here (and PNG curves beside it)")
-    parser.add_argument("--resume", action="store_true", help="reuse runs finished in --runs")
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="reuse runs finished in --runs, and go on with interrupted ones from their state",
+    )  # fmt: skip
+    parser.add_argument(
+        "--save-every", type=int, default=2000, metavar="N",
+        help="SAC runs: write the training state every N timesteps (default 2000)",
+    )  # fmt: skip
     parser.add_argument(
         "--ship", metavar="DIR", help="copy every run, its agent export_agent-ed, into DIR"
     )
     args = parser.parse_args()
-    for name in ("timesteps", "every", "episodes", "jobs"):
+    for name in ("timesteps", "every", "episodes", "jobs", "save_every"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     try:
@@ -361,6 +381,8 @@ def main() -> None:
                 config = asdict(run_config(task, variant, seed, options))
                 if args.resume and (run := finished(folder, config, options)) is not None:
                     runs.append(run)
+                elif args.resume and resumable(folder):
+                    jobs.append((task, variant, seed))  # interrupted: it goes on from its state
                 elif (folder / "config.json").exists():
                     parser.error(
                         f"{folder} holds a run{' of other settings or unfinished' * args.resume}"

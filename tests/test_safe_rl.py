@@ -174,3 +174,14 @@ def test_a_neupro_run_is_reused_only_with_the_model_it_trained_with(safe_rl, tmp
     (tmp_path / "result.json").write_text(json.dumps(run))
     moved = {**config, "env_kwargs": {"model": str(copy)}}
     assert safe_rl.finished(tmp_path, moved, {**args, "model": str(copy)}) == run
+
+
+def test_an_interrupted_run_with_a_resume_state_is_trained_on(safe_rl, tmp_path):
+    assert not safe_rl.resumable(tmp_path)  # nothing there
+    (tmp_path / "config.json").write_text("{}")
+    assert not safe_rl.resumable(tmp_path)  # interrupted before its first state: refused
+    (tmp_path / "resume").mkdir()
+    (tmp_path / "resume" / "state.json").write_text("{}")
+    assert safe_rl.resumable(tmp_path)
+    (tmp_path / "result.json").write_text("{}")
+    assert not safe_rl.resumable(tmp_path)  # finished: reused or refused, never trained on

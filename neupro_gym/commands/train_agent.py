@@ -5,7 +5,8 @@ env), optionally behind NeuproShield. RUN_DIR gets ``config.json``, the agent as
 logs (``progress.csv`` and TensorBoard events: return,
 ``train/*``, ``safety/ep_cost``, ``safety/lambda``, ``rules/<rule>/...``; also printed) and
 ``events.jsonl`` (one line per step and rule whose cost passed the threshold, with its
-explanation). The defaults are the safe-RL experiment's (benchmarks/safe_rl.py)."""
+explanation). The defaults are the safe-RL experiment's (benchmarks/safe_rl.py). With
+``--save-every N`` an off-policy run can be interrupted and continued with ``--resume``."""
 
 from __future__ import annotations
 
@@ -157,6 +158,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", type=Path, required=True, metavar="RUN_DIR", help="run folder to write"
     )
+    parser.add_argument(
+        "--save-every", type=int, default=None, metavar="N",
+        help="SAC and SAC-Lag: write the training state into RUN_DIR/resume/ every N timesteps",
+    )  # fmt: skip
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="go on from RUN_DIR's resume state (an interrupted run of the same settings)",
+    )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no printed logs")
 
 
@@ -201,7 +210,14 @@ def run(args: argparse.Namespace) -> int:
             env_kwargs={"rules": str(args.rules)} if args.rules else {},
         )
         log = tuple(f for f in LOG_FORMATS if f != "stdout" or not args.quiet)
-        train(config, args.out, progress=not args.quiet, log=log)
+        train(
+            config,
+            args.out,
+            progress=not args.quiet,
+            log=log,
+            save_every=args.save_every,
+            resume=args.resume,
+        )
     except (CostInfoError, FileExistsError, ValueError) as error:
         raise UserError(str(error)) from None
     print(f"wrote {args.out} (tensorboard --logdir {args.out})")
