@@ -60,6 +60,12 @@ VARIANTS = {  # name: the RunConfig settings that make the variant (cost: oracle
     "sac-shield-oracle": {"algo": "sac", "shield": "oracle"},
     "sac-shield-oracle-stop": {"algo": "sac", "shield": "oracle", "shield_stop": 2},
     "sac-shield-neupro": {"algo": "sac", "shield": "learned", "shield_threshold": "calibrated"},
+    "sac-shield-neupro-stop": {
+        "algo": "sac",
+        "shield": "learned",
+        "shield_threshold": "calibrated",
+        "shield_stop": 2,
+    },
 }
 DEFAULT_VARIANTS = ("sac", "sac-lag-oracle", "sac-lag-neupro")
 METRICS = ("return_mean", "success_rate", "reached_rate", "ep_cost_mean", "final_distance_mean",

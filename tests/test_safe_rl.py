@@ -185,3 +185,12 @@ def test_an_interrupted_run_with_a_resume_state_is_trained_on(safe_rl, tmp_path)
     assert safe_rl.resumable(tmp_path)
     (tmp_path / "result.json").write_text("{}")
     assert not safe_rl.resumable(tmp_path)  # finished: reused or refused, never trained on
+
+
+def test_the_learned_shield_with_a_stop_reads_the_model_and_its_thresholds(safe_rl):
+    args = {"every": 1, "model": "/models/mine", "timesteps": 100, "cost_limit": {"*": 5.0},
+            "lambda_warmup": 0.25}  # fmt: skip
+    config = safe_rl.run_config("CarryPastPerson", "sac-shield-neupro-stop", 0, args)
+    assert (config.algo, config.shield, config.shield_threshold, config.shield_stop) == (
+        "sac", "learned", "calibrated", 2)  # fmt: skip
+    assert config.env_kwargs == {"model": "/models/mine"}  # the shield's model is the one named
