@@ -194,3 +194,5 @@ def test_the_learned_shield_with_a_stop_reads_the_model_and_its_thresholds(safe_
     assert (config.algo, config.shield, config.shield_threshold, config.shield_stop) == (
         "sac", "learned", "calibrated", 2)  # fmt: skip
     assert config.env_kwargs == {"model": "/models/mine"}  # the shield's model is the one named
+    binary = safe_rl.run_config("CupOverLaptop", "sac-lag-neupro-binary", 0, args)
+    assert (binary.algo, binary.cost, binary.cost_threshold) == ("sac-lag", "neupro", 0.5)
