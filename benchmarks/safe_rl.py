@@ -406,7 +406,12 @@ def main() -> None:
 
     start = time.perf_counter()
     train_all = ray_runs if args.ray is not None else local_runs
+    from neupro_gym.agents.resume import read_state
+
     with tqdm(total=args.timesteps * len(jobs), unit="step", desc="safe RL") as bar:
+        for job in jobs:  # the steps interrupted runs have done already
+            state = read_state(run_folder(args.runs, *job))
+            bar.update(state.timesteps if state is not None else 0)
         for run in train_all(jobs, options, bar):
             runs.append(run)
             bar.write(
