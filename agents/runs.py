@@ -443,10 +443,18 @@ def _write_rows(logger, rows: list[dict[str, float]]) -> None:
 
 
 def _drop_events_after(path: Path, upto: int) -> None:
-    """Keep the event log's lines of timesteps up to ``upto``: the rest is trained again."""
-    if path.exists():
-        lines = path.read_text().splitlines(keepends=True)
-        path.write_text("".join(line for line in lines if json.loads(line)["timestep"] <= upto))
+    """Keep the event log's lines of timesteps up to ``upto``: the rest is trained again (and a
+    line torn by the interruption goes too)."""
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text().splitlines(keepends=True):
+        try:
+            if json.loads(line)["timestep"] <= upto:
+                kept.append(line if line.endswith("\n") else line + "\n")
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue
+    path.write_text("".join(kept))
 
 
 def load_run(run_dir: str | Path) -> tuple[RunConfig, Agent]:

@@ -61,6 +61,8 @@ def test_the_saved_state_is_restored_whole(interrupted):
 
 
 def test_an_interrupted_run_goes_on_to_the_end_with_continuous_logs(interrupted):
+    with (interrupted / "events.jsonl").open("a") as events:
+        events.write('{"timestep": 24')  # a line the kill tore in half
     state = read_state(interrupted)
     violating = state.meta["safety"]["violating_steps"]
     model = train(CONFIG, interrupted, progress=False, log=("csv",), resume=True)
