@@ -110,6 +110,36 @@ def test_the_oracle_shield_stops_every_violation_of_an_unsafe_policy_and_the_tas
     assert rows[-1][2]["success"]  # it still gets there
 
 
+def test_the_shield_executes_the_safe_candidate_closest_to_the_proposed_action():
+    """The candidates are looked ahead nearest first and the search stops at the first safe
+    one: what is executed is what looking every candidate ahead would choose."""
+    from neupro_gym.wrappers.shield import default_candidates
+
+    raw = make()
+    policy = make_policy("scripted-unsafe", raw, seed=0)
+    shield = NeuproShield(raw, perception="oracle")
+    obs, _ = shield.reset(seed=0)
+    checked = 0
+    for _ in range(150):
+        action = np.asarray(policy(obs), dtype=np.float32)
+        expected = None
+        if shield.look_ahead(action).unsafe:
+            low, high = shield.action_space.low, shield.action_space.high
+            options = [np.clip(o, low, high).astype(np.float32) for o in default_candidates(action)]
+            safe = [o for o in options if not shield.look_ahead(o).unsafe]
+            if safe:
+                expected = min(safe, key=lambda o: float(np.linalg.norm(o - action)))
+        obs, _, terminated, truncated, info = shield.step(action)
+        if expected is not None:
+            assert info["shield"]["intervened"]
+            assert np.array_equal(np.asarray(info["shield"]["action"], np.float32), expected)
+            assert info["shield"]["candidates"] <= 1 + len(options)
+            checked += 1
+        if terminated or truncated or checked >= 5:
+            break
+    assert checked >= 5
+
+
 def test_a_fast_agent_is_turned_back_before_it_reaches_the_person():
     """The shipped SAC agent (trained without a shield) drives straight at the person at full
     speed, and its momentum carries the arm in under most candidates. Judging only the next

@@ -10,12 +10,12 @@ frames), and restores the state bit for bit. If no rule reaches ``threshold`` th
 executed; otherwise the candidates (``candidates(action)``: by default the action scaled back,
 its translation turned by 45 and 90 degrees either way, no move and the move reversed (backing
 off: the way out when the arm's momentum carries it in under every other), then
-``backup(observation)`` if given) are looked ahead in turn, and the safe one closest to the
-proposed action is executed. If none is safe, the shield keeps to the plan it verified on the
-last step (the rest of that step's look-ahead: with ``stop``, its steps of no move), whose next
-state it judged safe then; only with no plan left is each candidate looked ahead again
-``escape`` steps kept up, and the one with the fewest violating states executed (the one that
-gets out soonest). ``info["shield"]`` says what happened:
+``backup(observation)`` if given) are looked ahead nearest to the proposed action first, and
+the first safe one, the closest, is executed. If none is safe, the shield keeps to the plan it
+verified on the last step (the rest of that step's look-ahead: with ``stop``, its steps of no
+move), whose next state it judged safe then; only with no plan left is each candidate looked
+ahead again ``escape`` steps kept up, and the one with the fewest violating states executed
+(the one that gets out soonest). ``info["shield"]`` says what happened:
 
     intervened   bool, the proposed action was replaced
     rule, value  the rule the proposed action would break and its value (None, 0.0 if none)
@@ -197,12 +197,13 @@ class NeuproShield(gymnasium.Wrapper, RecordConstructorArgs):
                 options.append(np.asarray(self.backup(self._observation), dtype=np.float32))
             options = [np.clip(o, low, high).astype(np.float32) for o in options]
             best = None
-            for option in options:  # the safe one closest to the proposed action
-                found = self.look_ahead(option, snapshot)
+            nearest_first = sorted(options, key=lambda o: float(np.linalg.norm(o - proposed)))
+            for option in nearest_first:  # the first safe one is the closest
+                found = self.look_ahead(option, snapshot, first_violation=True)
                 tried += 1
-                distance = float(np.linalg.norm(option - proposed))
-                if not found.unsafe and (best is None or distance < best[0]):
-                    best = (distance, option, found.value)
+                if not found.unsafe:
+                    best = (None, option, found.value)
+                    break
             if best is not None:
                 self._verified(best[1], best[2])
             elif self._plan:  # none is safe: keep to the last verified plan
