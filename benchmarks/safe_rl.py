@@ -214,7 +214,7 @@ def finished(folder: Path, config: dict[str, Any], args: dict[str, Any]) -> dict
     learned = config["cost"] == "neupro" or config.get("shield") == "learned"
     if learned and run.get("model_sha256") != model_digest(args["model"]):
         return None
-    return run
+    return {**run, "run": str(folder)}  # where it is now (a shipped run copied to gather a table)
 
 
 def _read(config: dict[str, Any]) -> dict[str, Any]:

@@ -133,9 +133,10 @@ def test_a_finished_run_is_reused_only_with_the_same_config(safe_rl, tmp_path):
 
     args = {"episodes": 20, "model": None}
     config = asdict(RunConfig(env="neupro_gym/CarryPastPerson-v0", algo="sac", timesteps=4096))
-    run = {"variant": "sac", "seed": 0, "config": dict(config), "episodes": 20}
+    run = {"variant": "sac", "seed": 0, "config": dict(config), "episodes": 20, "run": "elsewhere"}
     (tmp_path / "result.json").write_text(json.dumps(run))
-    assert safe_rl.finished(tmp_path, config, args) == run
+    # a run copied from where it trained (a shipped one) is read where it is now
+    assert safe_rl.finished(tmp_path, config, args) == run | {"run": str(tmp_path)}
     assert safe_rl.finished(tmp_path, config | {"timesteps": 8192}, args) is None
     assert safe_rl.finished(tmp_path, config, args | {"episodes": 10}) is None
     older = {k: v for k, v in config.items() if k not in ("shield", "shield_penalty")}
