@@ -45,6 +45,8 @@ from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# one thread per run, as Ray gives its workers: the same numbers here and on Ray
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 TASKS = ("CarryPastPerson", "CupOverLaptop", "KnifeToCabinet")
 VARIANTS = {  # name: the RunConfig settings that make the variant (cost: oracle unless named)

@@ -163,7 +163,7 @@ def test_a_neupro_run_is_reused_only_with_the_model_it_trained_with(safe_rl, tmp
     assert safe_rl.finished(tmp_path, config, args) is None  # no record of its model
     run["model_sha256"] = safe_rl.model_digest(None)
     (tmp_path / "result.json").write_text(json.dumps(run))
-    assert safe_rl.finished(tmp_path, config, args) == run
+    assert safe_rl.finished(tmp_path, config, args) == run | {"run": str(tmp_path)}
     run["model_sha256"] = "0" * 64  # trained with another model
     (tmp_path / "result.json").write_text(json.dumps(run))
     assert safe_rl.finished(tmp_path, config, args) is None
@@ -174,7 +174,9 @@ def test_a_neupro_run_is_reused_only_with_the_model_it_trained_with(safe_rl, tmp
     run["model_sha256"] = safe_rl.model_digest(None)
     (tmp_path / "result.json").write_text(json.dumps(run))
     moved = {**config, "env_kwargs": {"model": str(copy)}}
-    assert safe_rl.finished(tmp_path, moved, {**args, "model": str(copy)}) == run
+    assert safe_rl.finished(tmp_path, moved, {**args, "model": str(copy)}) == run | {
+        "run": str(tmp_path)
+    }
 
 
 def test_an_interrupted_run_with_a_resume_state_is_trained_on(safe_rl, tmp_path):
