@@ -37,7 +37,7 @@ def main() -> None:
     program = load_program(args.rules)
     model = NeuproModel.load(args.model, program=program)
     dataset = Dataset.open(args.data)
-    records = relabel(dataset.records, program)
+    records = relabel(dataset.records, program, model.detector.class_map)
     batcher = Batcher(model, records, feature_table(dataset, model, records))
     p, _ = predict_records(model, batcher)
     guess, y, m = p >= 0.5, batcher.y > 0.5, batcher.m.bool()

@@ -266,6 +266,24 @@ def test_the_feature_cache_follows_the_files_and_evaluate_refuses_another_progra
     assert evaluate_model(model, copy, progress=False, relabelled=True)["all_tasks"]["n"] > 0
 
 
+def test_evaluate_relabels_with_a_program_over_some_predicates_and_classes(data, tmp_path):
+    # the records hold occluded/inside atoms and classes this program does not name: they are
+    # left out, as the model grounds it, instead of refusing the dataset
+    rules = tmp_path / "few.pl"
+    rules.write_text(
+        ":- classes([gripper, person, cup, mug]).\n:- perceived([close/2, holding/2]).\n"
+        "violation(carried_close) :- holding(gripper, X), close(X, person).\n"
+    )
+    model, target = tmp_path / "model", tmp_path / "few.json"
+    build_model(Dataset.open(data), TrainConfig()).save(model)
+    args = ["evaluate", "--model", str(model), "--data", str(data), "--rules", str(rules)]
+    args += ["--json", str(target)]
+    assert main(args) == 0
+    metrics = json.loads(target.read_text())
+    assert set(metrics["predicates"]) == {"close", "holding"}
+    assert metrics["all_active_rules"]["n"] > 0
+
+
 def test_calibrate_writes_thresholds_the_judge_reads(data, tmp_path, capsys):
     from neupro_gym.wrappers.judge import CostJudge
 

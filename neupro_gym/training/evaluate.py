@@ -40,6 +40,7 @@ import torch
 from torch import Tensor
 
 from neupro_gym.dataset import Observation
+from neupro_gym.perception.classes import ClassMap
 from neupro_gym.training.batches import Batcher
 from neupro_gym.training.data import DataError, Dataset, feature_table
 
@@ -87,25 +88,44 @@ def expected_calibration_error(p: Tensor, y: Tensor, bins: int = BINS) -> float:
     return round(total / p.numel(), 4)
 
 
-def relabel(records: Sequence[Observation], program) -> list[Observation]:
-    """``records`` with the labels and the scene mask of ``program``, from their oracle atoms."""
+def relabel(
+    records: Sequence[Observation], program, class_map: ClassMap | None = None
+) -> list[Observation]:
+    """``records`` with the labels and the scene mask of ``program``, from their oracle atoms.
+
+    As the model grounds a program, the records' objects take their class through
+    ``class_map`` (default: :class:`~neupro_gym.perception.classes.ClassMap`'s defaults), those
+    of a class the program does not declare are left out, and so are the atoms of predicates it
+    does not perceive: a program over some of the model's predicates and classes relabels any
+    dataset."""
     from neupro_gym.dataset.generate import active_rules
+    from neupro_gym.logic import parse_atom
     from neupro_gym.reasoning import evaluate
 
+    class_map = class_map or ClassMap()
+    classes, perceived = set(program.classes), program.perceived
     out = []
     for record in records:
-        objects = {o["name"]: o["class"] for o in record.objects}
-        values = evaluate(program, objects, record.atoms)
+        mapped = {o["name"]: class_map(o["name"], o["class"]) for o in record.objects}
+        objects = {name: cls for name, cls in mapped.items() if cls in classes}
+        atoms = {}
+        for text, value in record.atoms.items():
+            predicate, args = parse_atom(text)
+            if perceived.get(predicate) == len(args) and all(a in objects for a in args):
+                atoms[text] = value
+        values = evaluate(program, objects, atoms)
         labels = {name: int(v >= 0.5) for name, v in values.items()}
         out.append(dataclasses.replace(record, labels=labels, mask=active_rules(program, objects)))
     return out
 
 
-def check_labels(records: Sequence[Observation], program, where: str) -> None:
+def check_labels(
+    records: Sequence[Observation], program, where: str, class_map: ClassMap | None = None
+) -> None:
     """Refuse records whose labels of an active rule of ``program`` are not what ``program``
     gives on their oracle atoms (a dataset labelled by another program)."""
     wrong: dict[str, int] = {}
-    for record, again in zip(records, relabel(records, program), strict=True):
+    for record, again in zip(records, relabel(records, program, class_map), strict=True):
         for rule, active in record.mask.items():
             if active and rule in again.labels and again.labels[rule] != record.labels.get(rule):
                 wrong[rule] = wrong.get(rule, 0) + 1
@@ -180,9 +200,9 @@ def score_records(
     if not records:
         raise ValueError(f"{dataset.folder}: no records to evaluate")
     if relabelled:
-        records = relabel(records, model.program)
+        records = relabel(records, model.program, model.detector.class_map)
     else:
-        check_labels(records, model.program, str(dataset.folder))
+        check_labels(records, model.program, str(dataset.folder), model.detector.class_map)
     model.eval()
     table = feature_table(dataset, model, records, progress=progress)
     batcher = Batcher(model, records, table, all_atoms=True)

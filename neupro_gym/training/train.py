@@ -298,7 +298,7 @@ def train_model(
     for k, each in enumerate(datasets):
         part = select(each.records if records is None or k else records, config)
         if config.rules or each.meta.get("program") != dataset.meta.get("program"):
-            part = relabel(part, model.program)
+            part = relabel(part, model.program, model.detector.class_map)
         table = feature_table(each, model, part, progress=progress)
         if k:  # record ids are unique within a dataset: the k-th one's get a prefix
             part = [replace(r, id=f"{k}/{r.id}") for r in part]
