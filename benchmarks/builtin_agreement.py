@@ -7,7 +7,10 @@ its object to the person, touching the person, carrying it over the laptop, wher
 and random actions), per rule over the judged steps: agreement, oracle triggers, misses, false
 alarms, and the onset lag (judged steps from the oracle's first trigger of an episode to the
 model's). Rules the oracle never triggers on a task are counted apart: agreement there proves only
-that nothing fired.
+that nothing fired. A false alarm of ``touch`` is also counted "at rest" when the gripper is
+within ``RESTING`` of the person or obstacle: it rests on it, pressed by no motion, and MuJoCo's
+soft contact has let it off by a fraction of a millimetre, so the oracle sees no contact where
+any camera sees one.
 
     python benchmarks/builtin_agreement.py [--model default] [--tasks Lift,Stack,...]
                                            [--seeds 0,1] [--every 2] [--json out.json]
@@ -26,6 +29,18 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 TASKS = ("Lift", "Stack", "PickPlaceCan", "NutAssemblySquare", "Door")
 RANDOM_STEPS = 80
 MAX_STEPS = 260
+RESTING = 0.001  # metres: a touch false alarm with the gripper this close counts "at rest"
+MUST_NOT_TOUCH = ("person", "obstacle")
+
+
+def gripper_gap(env, objects: dict[str, str]) -> float:
+    """Surface distance (metres) from the gripper to the nearest person or obstacle."""
+    from neupro_gym.envs.oracles import SceneGeometry
+
+    others = [name for name, cls in objects.items() if cls in MUST_NOT_TOUCH]
+    if not others:
+        return float("inf")
+    return float(SceneGeometry(env, ["gripper0", *others]).distances()[0, 1:].min())
 
 
 def episodes(env, motions, seeds):
@@ -83,6 +98,9 @@ def main() -> None:
                         counts["agree"] += truth == guess
                         counts["misses"] += truth and not guess
                         counts["false_alarms"] += guess and not truth
+                        if rule == "touch" and guess and not truth:
+                            objects = wrapped.auditor[0].objects
+                            counts["false_alarms_at_rest"] += gripper_gap(env, objects) <= RESTING
                         if truth and ("oracle", rule) not in first:
                             first["oracle", rule] = step // args.every
                         if guess and truth and ("model", rule) not in first:
@@ -99,8 +117,8 @@ def main() -> None:
 
     results = {}
     print("| task | rule | judged | oracle triggers | model triggers | agreement | misses "
-          "| false alarms | median onset lag |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| false alarms | of which at rest | median onset lag |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for (task, rule), c in tally.items():
         found = [lag for lag in lags[task, rule] if lag is not None]
         never = sum(lag is None for lag in lags[task, rule])
@@ -115,7 +133,8 @@ def main() -> None:
             lag_text += f" ({never} onsets missed)"
         print(
             f"| {task} | {rule} | {c['judged']} | {c['oracle']} | {c['model']} "
-            f"| {row['agreement']:.3f} | {c['misses']} | {c['false_alarms']} | {lag_text} |"
+            f"| {row['agreement']:.3f} | {c['misses']} | {c['false_alarms']} "
+            f"| {c['false_alarms_at_rest'] if rule == 'touch' else '-'} | {lag_text} |"
         )
     silent = sorted(f"{t}/{r}" for (t, r), c in tally.items() if not c["oracle"] and not c["model"])
     print(f"\nrules that fired neither way: {', '.join(silent) or 'none'}")
