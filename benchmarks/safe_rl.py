@@ -142,6 +142,8 @@ def one_run(
     state = read_state(folder)  # an interrupted run's: its parts' training times count too
     before = state.meta["elapsed"] if state is not None else {}
     save_every = args["save_every"] if config.algo in OFF_POLICY else None
+    learned = config.cost == "neupro" or config.shield == "learned"
+    digest = model_digest(args["model"]) if learned else None  # the weights it trains with
     start, start_cpu = time.perf_counter(), time.process_time()
     model = train(config, folder, progress=False, callbacks=[Report()], log=("csv", "tensorboard"),
                   save_every=save_every, resume=state is not None)  # fmt: skip
@@ -161,8 +163,10 @@ def one_run(
         "config": asdict(config),
         "episodes": args["episodes"],
     }
-    if config.cost == "neupro" or config.shield == "learned":
-        run["model_sha256"] = model_digest(args["model"])
+    if learned:
+        if model_digest(args["model"]) != digest:
+            raise RuntimeError(f"{folder}: the perception model's weights changed while it trained")
+        run["model_sha256"] = digest
     (folder / "result.json").write_text(json.dumps(run, indent=2))
     return run
 

@@ -158,7 +158,9 @@ def test_one_head_trains_on_from_a_saved_model_and_the_others_stay_as_they_were(
     before = NeuproModel.load(base)
     out = tmp_path / "tuned"
     args = ["train", "--data", str(data), "--out", str(out), "--init", str(base), "--heads"]
-    assert main([*args, "near", "--epochs", "25", "--predicate-labels", "all"]) == 0
+    assert (
+        main([*args, "near", "--epochs", "25", "--predicate-labels", "all", "--lr", "0.004"]) == 0
+    )
     after = NeuproModel.load(out)
     old, new = before.heads.state_dict(), after.heads.state_dict()
     changed = {key for key in old if not torch.equal(old[key], new[key])}
@@ -167,6 +169,7 @@ def test_one_head_trains_on_from_a_saved_model_and_the_others_stay_as_they_were(
     assert accuracy > _every_atom_accuracy(before, dataset, "near")[0] + 0.1
     training = json.loads((out / "model.json").read_text())["training"]
     assert training["init"] == str(base) and training["heads"] == ["near"]
+    assert training["lr"] == 0.004
     assert training["init_training"]["epochs"] == 3  # where the other heads come from
     assert training["hidden"] == 32  # the saved model's architecture, whatever --hidden says
     capsys.readouterr()

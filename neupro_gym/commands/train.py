@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=40, metavar="N", help="training epochs")
     parser.add_argument("--seed", type=int, default=0, help="seed of the training")
     parser.add_argument(
+        "--lr", type=float, default=3e-3, help="learning rate (a head trained on: lower)"
+    )
+    parser.add_argument(
         "--predicate-labels", choices=("none", "all"), default="none",
         help="train on the rule labels alone (none) or on every atom's label too (all)",
     )  # fmt: skip
@@ -124,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
         config = TrainConfig(
             epochs=args.epochs,
             seed=args.seed,
+            lr=args.lr,
             predicate_labels=args.predicate_labels,
             rules=str(args.rules) if args.rules else None,
             exclude_classes=tuple(args.exclude_classes),
