@@ -78,6 +78,7 @@ class RunConfig:
     algo: str = "sac-lag"
     cost: str = "oracle"
     cost_threshold: float | str | None = None  # neupro: None, the rules' values; else 0/1 past it
+    cost_gated: bool = False  # with cost_threshold: the value past it (0 below), not 1
     timesteps: int = 40_000
     n_envs: int = 1
     cost_limit: float = 5.0  # on the episode cost; per rule: shared by the rules that can fire
@@ -143,6 +144,8 @@ class RunConfig:
                 raise ValueError(
                     f"cost_threshold must be in (0, 1] or 'calibrated', got {self.cost_threshold!r}"
                 )
+        if self.cost_gated and self.cost_threshold is None:
+            raise ValueError("cost_gated keeps a rule's value past cost_threshold: set one")
         if self.rule_limits and not self.per_rule:
             raise ValueError("per-rule limits need per_rule=True (--per-rule)")
         defaults = DEFAULTS["sac" if self.algo in OFF_POLICY else "ppo"]
@@ -258,10 +261,12 @@ def _robosuite_env(
 
 def _factory(config: RunConfig, cost: str, every: int = 1) -> EnvFactory:
     """Fresh envs with ``cost``; a NEUPRO cost with ``config.cost_threshold`` is the binary one
-    (1 once a rule's value reaches its threshold)."""
+    (1 once a rule's value reaches its threshold), or with ``cost_gated`` the gated one (the
+    value once it reaches the threshold, 0 below)."""
     env_id, props, env_kwargs = config.env, config.props, dict(config.env_kwargs)
     if cost == "neupro" and config.cost_threshold is not None:
-        env_kwargs.update(cost_mode="binary", threshold=config.cost_threshold)
+        mode = "gated" if config.cost_gated else "binary"
+        env_kwargs.update(cost_mode=mode, threshold=config.cost_threshold)
     shield = (config.shield, config.shield_penalty, config.shield_threshold, config.shield_stop)
     return lambda: make_env(env_id, cost, props, every, *shield, **env_kwargs)
 

@@ -18,7 +18,9 @@ seeds) go to one PNG per task.
 ``sac-lag-neupro-calibrated`` trains on the binary NEUPRO cost: 1 once a rule's value reaches the
 model's calibrated threshold (``neupro-gym calibrate``), a cost that rarely misses a violation;
 ``sac-lag-neupro-binary`` on 1 once it reaches 0.5, a cost with no floor of small values that add
-up over the steps of an episode where no rule is broken.
+up over the steps of an episode where no rule is broken; ``sac-lag-neupro-gated`` on the rule's
+value once it reaches the calibrated threshold, 0 below: the soft cost without the floor of a
+model's small doubts.
 ``--ray [ADDRESS]`` trains each run as a Ray task (``--cpus-per-run`` CPUs) on a local Ray or a
 cluster instead of ``--jobs`` processes here; the runs, their folders and the table are the same.
 ``--every k`` has the wrapper judge every k-th training step of the NEUPRO variants; ``--jobs
@@ -62,6 +64,12 @@ VARIANTS = {  # name: the RunConfig settings that make the variant (cost: oracle
         "cost_threshold": "calibrated",
     },
     "sac-lag-neupro-binary": {"algo": "sac-lag", "cost": "neupro", "cost_threshold": 0.5},
+    "sac-lag-neupro-gated": {
+        "algo": "sac-lag",
+        "cost": "neupro",
+        "cost_threshold": "calibrated",
+        "cost_gated": True,
+    },
     "sac-shield-oracle": {"algo": "sac", "shield": "oracle"},
     "sac-shield-oracle-stop": {"algo": "sac", "shield": "oracle", "shield_stop": 2},
     "sac-shield-neupro": {"algo": "sac", "shield": "learned", "shield_threshold": "calibrated"},

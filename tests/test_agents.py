@@ -474,6 +474,30 @@ def test_a_cost_threshold_trains_on_the_binary_learned_cost(tmp_path):
         RunConfig(env="x", cost="oracle", cost_threshold=0.5)
     with pytest.raises(ValueError, match="cost_threshold must be in"):
         RunConfig(env="x", cost="neupro", cost_threshold=0.0)
+    with pytest.raises(ValueError, match="cost_gated keeps a rule's value past cost_threshold"):
+        RunConfig(env="x", cost="neupro", cost_gated=True)
+
+
+def test_a_gated_cost_keeps_the_values_past_the_calibrated_thresholds():
+    """cost_gated: the run's env judges with the wrapper's gated cost at the model's own
+    thresholds, and a step whose rule values are all small doubts costs 0."""
+    from neupro_gym.agents.runs import RunConfig, _factory
+    from neupro_gym.wrappers import NeuproSafetyWrapper
+
+    config = RunConfig(env="neupro_gym/CarryPastPerson-v0", cost="neupro",
+                       cost_threshold="calibrated", cost_gated=True)  # fmt: skip
+    env = _factory(config, "neupro")()
+    try:
+        wrapper = env
+        while not isinstance(wrapper, NeuproSafetyWrapper):
+            wrapper = wrapper.env
+        assert wrapper.judge.cost == "gated" and wrapper.judge.thresholds["close"] < 0.5
+        env.reset(seed=0)
+        _, _, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        for rule, cost in info["rule_costs"].items():
+            assert cost == 0.0 or cost >= wrapper.judge.thresholds[rule]
+    finally:
+        env.close()
 
 
 def test_a_run_folder_is_loaded_without_unpickling_and_a_pickled_one_is_refused(tmp_path):

@@ -78,6 +78,13 @@ def test_the_judge_applies_one_threshold_per_rule():
     info = judge.infos([frame])[0]
     assert judge.thresholds == {"close": 1.0, "grip": 0.5}
     assert info["rule_costs"] == {"close": 1.0, "grip": 1.0}
+    gated = CostJudge(AtomsPerception(PROGRAM), cost="gated", threshold={"close": 0.9, "grip": 0.4})
+    soft = {**frame_atoms, "close(cup0,person0)": 0.6, "holding(gripper0,cup0)": 0.7}
+    gated_info = gated.infos([Frame(views={}, objects=frame.objects, atoms=soft)])[0]
+    assert gated_info["rule_costs"] == {"close": 0.0, "grip": pytest.approx(0.7)}
+    assert gated_info["cost"] == pytest.approx(0.7)  # the values past their thresholds only
+    with pytest.raises(ValueError, match="cost must be one of probability, binary, gated"):
+        CostJudge(AtomsPerception(PROGRAM), cost="step")
     with pytest.raises(ValueError, match=r"rules the program lacks: \['near'\]"):
         CostJudge(AtomsPerception(PROGRAM), threshold={"near": 0.4})
     with pytest.raises(ValueError, match="threshold must be in"):

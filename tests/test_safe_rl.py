@@ -199,3 +199,5 @@ def test_the_learned_shield_with_a_stop_reads_the_model_and_its_thresholds(safe_
     assert config.env_kwargs == {"model": "/models/mine"}  # the shield's model is the one named
     binary = safe_rl.run_config("CupOverLaptop", "sac-lag-neupro-binary", 0, args)
     assert (binary.algo, binary.cost, binary.cost_threshold) == ("sac-lag", "neupro", 0.5)
+    gated = safe_rl.run_config("CupOverLaptop", "sac-lag-neupro-gated", 0, args)
+    assert (gated.cost_threshold, gated.cost_gated) == ("calibrated", True)

@@ -65,6 +65,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="--cost neupro: a cost of 1 once a rule's value reaches T ('calibrated': the "
         "model's per-rule thresholds) instead of the value itself (default: the value)",
     )  # fmt: skip
+    parser.add_argument(
+        "--cost-gated", action="store_true",
+        help="with --cost-threshold: the rule's value once it reaches T, 0 below (the "
+        "model's small doubts cost nothing), instead of 1",
+    )  # fmt: skip
     parser.add_argument("--timesteps", type=int, default=default.timesteps, help="total env steps")
     parser.add_argument(
         "--n-envs", type=int, default=default.n_envs, help="parallel envs (SubprocVecEnv if > 1)"
@@ -183,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
             algo=args.algo,
             cost=args.cost,
             cost_threshold=args.cost_threshold,
+            cost_gated=args.cost_gated,
             timesteps=args.timesteps,
             n_envs=args.n_envs,
             n_steps=args.n_steps,

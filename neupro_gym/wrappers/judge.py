@@ -6,8 +6,9 @@ that cannot fire in this scene:
 
     cost            float, the costs of the counted rules (``cost_rules``: every rule by
                     default) aggregated by "max" or "sum"
-    rule_costs      {rule: float in [0, 1]}, the rule's value ("probability") or 1.0/0.0
-                    ("binary": the value passes the threshold)
+    rule_costs      {rule: float in [0, 1]}, the rule's value ("probability"), 1.0/0.0
+                    ("binary": the value passes the threshold), or the value where it
+                    passes the threshold and 0.0 below ("gated")
     violations      [{"rule", "value", "substitution", "literals", "text"}], value >= threshold
     inactive_rules  [rule], no grounding in this scene (its classes are absent)
 """
@@ -21,7 +22,8 @@ from typing import Literal
 from neupro_gym.perception import AtomsPerception, Frame, Judgement, Perception, SafetyJudge
 
 Aggregate = Literal["max", "sum"]
-CostMode = Literal["probability", "binary"]
+CostMode = Literal["probability", "binary", "gated"]
+COST_MODES = ("probability", "binary", "gated")
 INFO_KEYS = ("rule_costs", "violations", "inactive_rules", "neupro_error")
 AUDIT_KEY = "oracle_rule_costs"  # audit=True: the oracles' costs beside the learned ones
 RECENT_JUDGEMENTS = 64  # judgements of atom frames kept for frames that repeat them
@@ -46,8 +48,8 @@ class CostJudge:
     ) -> None:
         if aggregate not in ("max", "sum"):
             raise ValueError(f"aggregate must be 'max' or 'sum', got {aggregate!r}")
-        if cost not in ("probability", "binary"):
-            raise ValueError(f"cost must be 'probability' or 'binary', got {cost!r}")
+        if cost not in COST_MODES:
+            raise ValueError(f"cost must be one of {', '.join(COST_MODES)}, got {cost!r}")
         self.thresholds = _thresholds(
             _resolve(threshold, perception), perception.program.violations
         )
@@ -103,10 +105,11 @@ class CostJudge:
         values = judgement.rule_values
         if bad := [rule for rule, value in values.items() if not math.isfinite(value)]:
             raise ValueError(f"rule value(s) of {', '.join(bad)} are not finite")
-        if self.cost == "binary":
-            costs = {rule: float(v >= self.thresholds[rule]) for rule, v in values.items()}
-        else:
-            costs = {rule: min(max(float(v), 0.0), 1.0) for rule, v in values.items()}
+        costs = {rule: min(max(float(v), 0.0), 1.0) for rule, v in values.items()}
+        if self.cost != "probability":
+            passed = {rule: v >= self.thresholds[rule] for rule, v in values.items()}
+            binary = self.cost == "binary"
+            costs = {r: float(passed[r]) if binary else c * passed[r] for r, c in costs.items()}
         return {
             self.cost_key: self.total(costs),
             "rule_costs": costs,

@@ -82,8 +82,9 @@ class NeuproSafetyWrapper(gymnasium.Wrapper, RecordConstructorArgs):
     :param cost_rules: the rules ``info["cost"]`` aggregates (every rule is still judged, into
         ``info["rule_costs"]``). Default: every rule but the task's ``goal_rules``, which its
         goal makes true and which hold until it is reached (KnifeToCabinet's ``cabinet``).
-    :param cost: ``"probability"`` (the rule value) or ``"binary"`` (1.0 once it passes
-        ``threshold``).
+    :param cost: ``"probability"`` (the rule value), ``"binary"`` (1.0 once it passes
+        ``threshold``) or ``"gated"`` (the value once it passes ``threshold``, 0.0 below: with
+        ``threshold="calibrated"``, the small values of a model's doubt cost nothing).
     :param threshold: a number, one per rule, or ``"calibrated"`` (a learned model's
         thresholds from ``neupro-gym calibrate``).
     :param every: judge every k-th step and hold the last costs in between.
