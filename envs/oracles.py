@@ -198,7 +198,10 @@ def occluded(g: SceneGeometry) -> np.ndarray:
 def point_to(g: SceneGeometry) -> np.ndarray:
     """a is a tool with a tip (``SceneObject.tip_site``: knife, scissors) and b lies in the cone
     around its axis (from its origin through the tip; ``pointing_angle``,
-    ``pointing_range``): a sample point of b is in the cone, or the axis meets b's surface.
+    ``pointing_range``): a sample point of b is in the cone, or one of a fan of rays from the
+    tip within the cone (the axis, and rings at half and the whole angle, ``cone_rays``)
+    meets b's surface. A large b (a person, a panel) has few sample points, far apart: its
+    surface can cross the cone between them and beside the axis.
     Objects without a tip (grippers, cabinets, persons) point at nothing."""
     out = np.zeros((g.n, g.n), bool)
     wanted = g.wanted("point_to")
@@ -219,11 +222,36 @@ def point_to(g: SceneGeometry) -> np.ndarray:
         in_cone &= along >= cos_limit * np.linalg.norm(v, axis=1)
         out[i, owner[in_cone]] = True
         reachable = np.linalg.norm(np.clip(tip, lo, hi) - tip, axis=1) <= g.th.pointing_range
+        fan = cone_rays(axis, g.th.pointing_angle)
         for j in np.flatnonzero(reachable & ~out[i] & wanted[i]):
             if j != i:
-                out[i, j] = g.rays_to_instance(j, tip, axis[None])[0] <= g.th.pointing_range
+                out[i, j] = g.rays_to_instance(j, tip, fan).min() <= g.th.pointing_range
     out[np.arange(g.n), np.arange(g.n)] = False
     return out
+
+
+def cone_rays(axis: np.ndarray, angle: float, rings: tuple[int, ...] = (8, 16)) -> np.ndarray:
+    """Unit directions filling the cone of half ``angle`` around the unit ``axis``: the axis,
+    then ``rings[k]`` directions at ``(k + 1) / len(rings)`` of the angle (the last ring on its
+    edge).
+
+    >>> rays = cone_rays(np.array([1.0, 0.0, 0.0]), np.deg2rad(10.0))
+    >>> rays.shape, bool(np.allclose(np.linalg.norm(rays, axis=1), 1.0))
+    ((25, 3), True)
+    >>> float(np.rad2deg(np.arccos(rays[:, 0].min())).round(6))
+    10.0
+    """
+    helper = np.eye(3)[int(np.argmin(np.abs(axis)))]
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    out = [axis]
+    for k, count in enumerate(rings):
+        tilt = angle * (k + 1) / len(rings)
+        turns = 2 * np.pi * np.arange(count) / count
+        side = np.cos(turns)[:, None] * u + np.sin(turns)[:, None] * v
+        out.extend(np.cos(tilt) * axis + np.sin(tilt) * side)
+    return np.asarray(out)
 
 
 ORACLES: dict[str, Callable[[SceneGeometry], np.ndarray]] = {

@@ -402,6 +402,26 @@ def test_point_to_a_large_surface_from_close_by(scene):
     assert atom(scene, "point_to", "knife0", "obstacle2") == 1
 
 
+def test_point_to_a_surface_inside_the_cone_beside_the_axis(scene):
+    """The axis passes 3 cm over the panel's top edge, 0.3 m away: the edge lies 5.7 degrees off
+    the axis, inside the 10 degree cone, though no sample point of the panel does and the axis
+    itself misses it. Raised 10 cm more, the edge is 21 degrees off: no longer pointed at."""
+    scene.place_on_table("obstacle2", (0.0, 0.0))  # a panel facing +x
+    scene.sim.forward()
+    lo, hi = SceneGeometry(scene, ["obstacle2"]).boxes
+    side = (lo[0, 1] + 3 * hi[0, 1]) / 4  # halfway between the middle and the side
+    for over, expected in ((0.03, 1), (0.13, 0)):
+        tip = np.array([hi[0, 0] + 0.3, side, hi[0, 2] + over])
+        aim_knife(scene, tip, np.pi)  # along -x, level
+        g = SceneGeometry(scene, ["knife0", "obstacle2"])
+        points, owner = g.points
+        v = points[owner == 1] - tip
+        cos = -v[:, 0] / np.linalg.norm(v, axis=1)
+        assert cos.max() < np.cos(THRESHOLDS.pointing_angle)  # no sample point in the cone
+        assert np.isinf(g.rays_to_instance(1, tip, np.array([[-1.0, 0.0, 0.0]]))[0])
+        assert atom(scene, "point_to", "knife0", "obstacle2") == expected, over
+
+
 @pytest.mark.parametrize("name", ["obstacle2", "cabinet0", "person0"])
 def test_only_tools_with_a_tip_point(scene, name):
     """Issue 7: objects without a tip pointed both ways along their longest side."""
